@@ -1,0 +1,1 @@
+"""Run records, rerun recording, measures, statistics, figures and the experiment report."""

@@ -1,0 +1,83 @@
+"""Run records: generations.csv (appended as generations finish), swarm fitness, summary.json."""
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+GENERATION_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard")
+
+
+def format_row(row: Sequence) -> str:
+    """One CSV line; floats in repr form so a re-read gives the same value."""
+    return ",".join(repr(float(v)) if isinstance(v, float) else str(int(v)) for v in row) + "\n"
+
+
+class GenerationsWriter:
+    """Appends generation rows and flushes each batch, so a crash loses at most the tick in flight."""
+
+    def __init__(self, path: Path, columns: Sequence[str] = GENERATION_COLUMNS) -> None:
+        self.path = Path(path)
+        self.columns = tuple(columns)
+        self._file = open(self.path, "w", encoding="ascii", newline="")
+        self._file.write(",".join(self.columns) + "\n")
+        self._file.flush()
+        self.rows = 0
+
+    def write(self, rows: Iterable[Sequence]) -> None:
+        lines = [format_row(r) for r in rows]
+        if lines:
+            self._file.write("".join(lines))
+            self._file.flush()
+            self.rows += len(lines)
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+
+class SwarmFitness:
+    """F_s(g) = sum over robots of each robot's fitness in its own g-th generation."""
+
+    def __init__(self, n_robots: int) -> None:
+        self.n = n_robots
+        self._by_robot: list[list[float]] = [[] for _ in range(n_robots)]
+
+    def add(self, robot: int, generation: int, fitness: float) -> None:
+        series = self._by_robot[robot]
+        if generation != len(series):
+            raise ValueError(f"robot {robot}: generation {generation} after {len(series)}")
+        series.append(fitness)
+
+    @property
+    def complete(self) -> int:
+        """Generations completed by every robot."""
+        return min((len(s) for s in self._by_robot), default=0)
+
+    def values(self) -> list[float]:
+        g = self.complete
+        if g == 0:
+            return []
+        table = np.array([s[:g] for s in self._by_robot])
+        return [float(v) for v in table.sum(axis=0)]
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Write JSON through a temporary file and rename, so readers never see half a file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)

@@ -1,0 +1,1 @@
+"""Message protocol, zenoh session setup, random streams and the proximity broker."""

@@ -1,0 +1,26 @@
+"""Random streams of a run, all derived from the one run seed (part of the run contract).
+
+world: SeedSequence(seed, spawn_key=(0,)), broker: (1,), robot i: (2, i). A robot process on
+any host derives its own generator from the run seed and its id alone.
+"""
+
+import numpy as np
+
+WORLD, BROKER, ROBOTS = 0, 1, 2
+
+
+def generator(seed: int, *key: int) -> np.random.Generator:
+    """PCG64 generator for the stream `key` of the run seeded with `seed`."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=key)))
+
+
+def world_rng(seed: int) -> np.random.Generator:
+    return generator(seed, WORLD)
+
+
+def broker_rng(seed: int) -> np.random.Generator:
+    return generator(seed, BROKER)
+
+
+def robot_rng(seed: int, robot: int) -> np.random.Generator:
+    return generator(seed, ROBOTS, robot)

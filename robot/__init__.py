@@ -1,0 +1,1 @@
+"""Controller, selection, mutation and the mEDEA state machine (core), and the robot node."""

@@ -1,0 +1,27 @@
+"""Robot (mEDEA) settings; defaults are the study's."""
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Phase lengths in ticks, mutation and selection parameters.
+
+    T_e = evaluation_ticks - U{0..evaluation_jitter}, drawn per robot and generation.
+    gene_clip = 0 means unbounded genes; > 0 clips every gene to [-gene_clip, gene_clip].
+    """
+
+    evaluation_ticks: int = field(default=2000, metadata={"min": 1, "max": 10_000_000})
+    evaluation_jitter: int = field(default=500, metadata={"min": 0, "max": 10_000_000})
+    listening_ticks: int = field(default=200, metadata={"min": 1, "max": 10_000_000})
+    sigma: float = field(default=0.5, metadata={"min": 0.0, "max": 100.0})
+    tournament_k: int = field(default=2, metadata={"min": 1, "max": 1000})
+    init_range: float = field(default=1.0, metadata={"min": 0.0, "max": 100.0})
+    gene_clip: float = field(default=0.0, metadata={"min": 0.0, "max": 1e6})
+
+    def __post_init__(self) -> None:
+        if self.evaluation_jitter >= self.evaluation_ticks:
+            raise ValueError(
+                "robot.evaluation_jitter must be less than robot.evaluation_ticks "
+                f"({self.evaluation_jitter} >= {self.evaluation_ticks})"
+            )

@@ -1,0 +1,50 @@
+"""The recurrent neural controller.
+
+A single layer maps inputs x = [sensor activations..., bias 1.0, previous v_t, previous v_r]
+to two tanh outputs (v_t, v_r) in [-1, 1]. The genome is the weight matrix W (2, n_in) in
+row-major order: genes [0, n_in) weight the inputs of v_t, genes [n_in, 2 n_in) those of v_r;
+within a row the order is sensors (obstacle rays 0..7, then food rays 0..7 when foraging),
+bias, previous v_t, previous v_r. Navigation: n_in = 11, 22 genes; foraging: n_in = 19, 38.
+"""
+
+import numpy as np
+from numba import njit
+
+N_OUTPUTS = 2
+
+
+def n_inputs(n_sensors: int) -> int:
+    """Inputs of the network: sensors + bias + the two previous outputs."""
+    return n_sensors + 1 + N_OUTPUTS
+
+
+def genome_size(n_sensors: int) -> int:
+    """Number of weights: (sensors + 1 + 2) x 2."""
+    return n_inputs(n_sensors) * N_OUTPUTS
+
+
+@njit(cache=True)
+def act(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: np.ndarray,
+        actions: np.ndarray) -> None:
+    """Controller outputs for active robots into actions (k, 2), zero for the others.
+
+    previous (k, 2) holds each robot's last outputs and is updated for active robots.
+    """
+    k, n_s = sensors.shape
+    n_in = n_s + 1 + 2
+    for i in range(k):
+        if not active[i]:
+            actions[i, 0] = 0.0
+            actions[i, 1] = 0.0
+            continue
+        for o in range(2):
+            base = o * n_in
+            z = 0.0
+            for j in range(n_s):
+                z += genomes[i, base + j] * sensors[i, j]
+            z += genomes[i, base + n_s]
+            z += genomes[i, base + n_s + 1] * previous[i, 0]
+            z += genomes[i, base + n_s + 2] * previous[i, 1]
+            actions[i, o] = np.tanh(z)
+        previous[i, 0] = actions[i, 0]
+        previous[i, 1] = actions[i, 1]

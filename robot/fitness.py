@@ -1,0 +1,39 @@
+"""Task fitness, computed by each robot from its own observation and odometry."""
+
+import numpy as np
+from numba import njit
+
+TASKS = ("navigation", "foraging")
+NAVIGATION = 0
+FORAGING = 1
+
+
+def task_code(task: str) -> int:
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TASKS)}")
+    return TASKS.index(task)
+
+
+@njit(cache=True)
+def credit(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray, odometry: np.ndarray,
+           collected: np.ndarray, task: int, n_obstacle: int) -> None:
+    """Add one tick's reward to each credited robot's accumulated fitness.
+
+    navigation: v_t (1 - |v_r|) min_i a_i, with achieved (odometry) velocities and the
+    obstacle readings; foraging: food items collected.
+    """
+    for i in range(fitness.shape[0]):
+        if not credited[i]:
+            continue
+        if task == 1:
+            fitness[i] += collected[i]
+        else:
+            m = 1.0
+            for j in range(n_obstacle):
+                m = min(m, sensors[i, j])
+            fitness[i] += odometry[i, 0] * (1.0 - abs(odometry[i, 1])) * m
+
+
+def navigation_reward(sensors: np.ndarray, odometry: np.ndarray, n_obstacle: int = 8) -> np.ndarray:
+    """Per-tick navigation reward for a batch, in plain numpy (reference and analysis use)."""
+    return odometry[:, 0] * (1.0 - np.abs(odometry[:, 1])) * sensors[:, :n_obstacle].min(axis=1)

@@ -1,0 +1,5 @@
+import sys
+
+from swarmevo.cli import main
+
+sys.exit(main())

@@ -1,0 +1,94 @@
+"""The `swarmevo` command: run, experiment, analyze, view."""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from swarmevo.config import ConfigError, resolve
+
+USAGE = """usage: swarmevo {run,experiment,analyze,view} ...
+
+  run         one run (inline or distributed) writing a run directory
+  experiment  a grid of runs (the study's, or your own axes)
+  analyze     measures, statistics, figures and report.md over finished runs
+  view        open a run's recording.rrd in the rerun viewer
+"""
+
+
+def run_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarmevo run", description="One run of the swarm.")
+    p.add_argument("--mode", choices=("inline", "distributed"))
+    p.add_argument("--task", choices=("navigation", "foraging"))
+    p.add_argument("--selection", choices=("best", "rank", "tournament", "random"))
+    p.add_argument("--robots", type=int, metavar="N")
+    p.add_argument("--steps", type=int, metavar="N")
+    p.add_argument("--seed", type=int, metavar="N")
+    p.add_argument("--loss", type=float, metavar="P", help="packet loss probability (comms.loss)")
+    p.add_argument("--config", type=Path, metavar="FILE.toml")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one config value (repeatable; applied after --config)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="run directory (default: runs/<time>-...)")
+    p.add_argument("--force", action="store_true", help="reuse a non-empty --out directory")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    return p
+
+
+SHORTHANDS = {"mode": "run.mode", "task": "run.task", "selection": "run.selection",
+              "robots": "run.robots", "steps": "run.steps", "seed": "run.seed",
+              "loss": "comms.loss"}
+
+
+def cmd_run(argv: list[str]) -> int:
+    args = run_parser().parse_args(argv)
+    overrides = {key: getattr(args, flag) for flag, key in SHORTHANDS.items()
+                 if getattr(args, flag) is not None}
+    try:
+        config = resolve(args.config, args.set, overrides)
+    except ConfigError as e:
+        print(f"swarmevo run: {e}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / (
+        f"{time.strftime('%Y%m%d-%H%M%S')}-{config.run.task}-{config.run.selection}"
+        f"-seed{config.run.seed}")
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.force)):
+        print(f"swarmevo run: --out {out} exists and is not empty; allowed: a new or empty "
+              "directory (or pass --force)", file=sys.stderr)
+        return 2
+    from swarmevo.runner import run
+
+    summary = run(config, out, progress=None if not args.quiet else False)
+    fs = summary.get("swarm_fitness") or []
+    last = f"{fs[-1]:.6g}" if fs else "n/a"
+    print(f"{out}: {summary['ticks']} ticks in {summary['wall_s']:.2f} s "
+          f"({summary['ticks_per_s']:,.0f} ticks/s), {summary['generations_complete']} "
+          f"generations complete, last F_s {last}")
+    return 0 if summary.get("ok", True) else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE, end="")
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command == "run":
+        return cmd_run(rest)
+    if command == "experiment":
+        from swarmevo.experiment import main as experiment
+
+        return experiment(rest)
+    if command == "analyze":
+        from analysis.report import main as analyze
+
+        return analyze(rest)
+    if command == "view":
+        from swarmevo.view import main as view
+
+        return view(rest)
+    print(f"swarmevo: unknown command {command!r}\n{USAGE}", end="", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

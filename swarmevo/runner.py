@@ -1,0 +1,17 @@
+"""One run, in the mode its configuration names."""
+
+from pathlib import Path
+from typing import Any
+
+from swarmevo.config import Config
+
+
+def run(config: Config, out: Path, progress: bool | None = False) -> dict[str, Any]:
+    """Perform one run into the run directory `out` (summary.json is written last)."""
+    if config.run.mode == "inline":
+        from swarmevo.inline import run_inline
+
+        return run_inline(config, out, progress)
+    from swarmevo.launcher import run_distributed
+
+    return run_distributed(config, out, progress)

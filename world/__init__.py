@@ -1,0 +1,1 @@
+"""The arena: pymunk physics, food and sensors (core), and the world node."""

@@ -1,0 +1,83 @@
+"""Arena geometry: wall segments and free-position sampling."""
+
+import numpy as np
+from numba import njit
+
+from world.config import WorldConfig
+
+# Interior walls as fractions of (width, height): x0, y0, x1, y1.
+INTERIOR_WALLS = np.array(
+    [
+        [0.25, 0.20, 0.25, 0.55],
+        [0.75, 0.45, 0.75, 0.80],
+        [0.40, 0.50, 0.60, 0.50],
+        [0.50, 0.00, 0.50, 0.18],
+    ]
+)
+
+
+def walls(config: WorldConfig) -> np.ndarray:
+    """All wall segments (W, 4) as x0, y0, x1, y1: the four boundaries first, then interior."""
+    w, h = config.width, config.height
+    boundary = np.array([[0, 0, w, 0], [w, 0, w, h], [w, h, 0, h], [0, h, 0, 0]], dtype=float)
+    if not config.interior_walls:
+        return boundary
+    return np.vstack([boundary, INTERIOR_WALLS * np.array([w, h, w, h])])
+
+
+@njit(cache=True)
+def point_segment_distance(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
+    dx = x1 - x0
+    dy = y1 - y0
+    ll = dx * dx + dy * dy
+    t = 0.0
+    if ll > 0.0:
+        t = ((px - x0) * dx + (py - y0) * dy) / ll
+        t = min(1.0, max(0.0, t))
+    ex = px - (x0 + t * dx)
+    ey = py - (y0 + t * dy)
+    return np.sqrt(ex * ex + ey * ey)
+
+
+@njit(cache=True)
+def is_free(
+    x: float, y: float, radius: float, walls: np.ndarray,
+    discs: np.ndarray, disc_radius: float, n_discs: int,
+    others: np.ndarray, other_radius: float, n_others: int,
+) -> bool:
+    """True when a disc of `radius` at (x, y) touches no wall and no disc of either set."""
+    for w in range(walls.shape[0]):
+        if point_segment_distance(x, y, walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]) <= radius:
+            return False
+    lim = (radius + disc_radius) ** 2
+    for j in range(n_discs):
+        dx = discs[j, 0] - x
+        dy = discs[j, 1] - y
+        if dx * dx + dy * dy <= lim:
+            return False
+    lim = (radius + other_radius) ** 2
+    for j in range(n_others):
+        dx = others[j, 0] - x
+        dy = others[j, 1] - y
+        if dx * dx + dy * dy <= lim:
+            return False
+    return True
+
+
+def free_position(
+    rng: np.random.Generator, config: WorldConfig, radius: float, wall_segments: np.ndarray,
+    discs: np.ndarray, disc_radius: float, n_discs: int,
+    others: np.ndarray, other_radius: float, n_others: int, attempts: int = 100_000,
+) -> tuple[float, float]:
+    """Uniform rejection sample of a spot where a disc of `radius` overlaps nothing."""
+    lo = np.array([radius, radius])
+    span = np.array([config.width, config.height]) - 2 * radius
+    for _ in range(attempts):
+        x, y = lo + rng.random(2) * span
+        if is_free(x, y, radius, wall_segments, discs, disc_radius, n_discs,
+                   others, other_radius, n_others):
+            return float(x), float(y)
+    raise RuntimeError(
+        f"no free position found after {attempts} attempts: arena "
+        f"{config.width}x{config.height} is too crowded"
+    )

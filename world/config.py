@@ -1,0 +1,18 @@
+"""World settings; defaults are the study's arena (see shared/spec/algorithm.md)."""
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Arena, bodies, sensors and food. Interior walls are placed relative to width and height."""
+
+    width: float = field(default=1400.0, metadata={"min": 100.0, "max": 1e6})
+    height: float = field(default=800.0, metadata={"min": 100.0, "max": 1e6})
+    food: int = field(default=150, metadata={"min": 0, "max": 100_000})
+    food_radius: float = field(default=4.0, metadata={"min": 0.5, "max": 100.0})
+    robot_radius: float = field(default=8.0, metadata={"min": 1.0, "max": 100.0})
+    sensor_range: float = field(default=64.0, metadata={"min": 1.0, "max": 1000.0})
+    max_speed: float = field(default=2.0, metadata={"min": 0.01, "max": 100.0})
+    max_turn_deg: float = field(default=30.0, metadata={"min": 0.1, "max": 180.0})
+    interior_walls: bool = True

@@ -1,0 +1,158 @@
+"""The world core: pymunk bodies and collisions, food, and sensor readings for all robots."""
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from world import arena, sensors
+from world.config import WorldConfig
+
+N_RAYS = 8
+_POSE = pb.BodyFields.POSITION | pb.BodyFields.ANGLE
+_VELOCITY = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+
+
+def n_sensors(foraging: bool) -> int:
+    """Sensor inputs per robot: 8 obstacle rays, plus 8 food rays when foraging."""
+    return 2 * N_RAYS if foraging else N_RAYS
+
+
+class World:
+    """All robots' bodies in one pymunk space, stepped with commanded (v_t, v_r) in [-1, 1].
+
+    After construction and after every `step`, these arrays hold the current tick's state
+    (they are updated in place; copy what you keep):
+    positions (N, 2), angles (N,), sensors (N, 8 or 16), odometry (N, 2) = achieved (v_t, v_r)
+    of the last step, normalised and clipped to [-1, 1], collected (N,) food items taken in
+    the last step, food (F, 2).
+    """
+
+    def __init__(self, config: WorldConfig, n_robots: int, foraging: bool,
+                 rng: np.random.Generator) -> None:
+        self.config = config
+        self.n = n_robots
+        self.foraging = foraging
+        self.rng = rng
+        self.tick = 0
+        self.walls = arena.walls(config)
+        self.max_turn = math.radians(config.max_turn_deg)
+        r, rf = config.robot_radius, config.food_radius
+        self.cell = r + config.sensor_range + max(r, rf)
+        self.nx = int(config.width // self.cell) + 1
+        self.ny = int(config.height // self.cell) + 1
+        cells = self.nx * self.ny + 1
+        self._robot_start = np.zeros(cells, dtype=np.int64)
+        self._robot_order = np.zeros(n_robots, dtype=np.int64)
+        n_food = config.food if foraging else 0
+        self._food_start = np.zeros(cells, dtype=np.int64)
+        self._food_order = np.zeros(max(n_food, 1), dtype=np.int64)
+        self._collected_by = np.full(n_food, -1, dtype=np.int64)
+        angles = np.arange(N_RAYS) * (2 * math.pi / N_RAYS)
+        self._ray_cos = np.cos(angles)
+        self._ray_sin = np.sin(angles)
+
+        self.positions = np.zeros((n_robots, 2))
+        self.angles = np.zeros(n_robots)
+        self.food = np.zeros((n_food, 2))
+        self.sensors = np.ones((n_robots, n_sensors(foraging)))
+        self.odometry = np.zeros((n_robots, 2))
+        self.collected = np.zeros(n_robots, dtype=np.int64)
+        self.collected_total = 0
+
+        self._place(n_food)
+        self._build_space()
+        self._sense()
+
+    def _place(self, n_food: int) -> None:
+        c, rng = self.config, self.rng
+        empty = np.zeros((0, 2))
+        for i in range(self.n):
+            self.positions[i] = arena.free_position(
+                rng, c, c.robot_radius, self.walls, self.positions, c.robot_radius, i, empty, 0.0, 0)
+        self.angles[:] = rng.uniform(-math.pi, math.pi, self.n)
+        for j in range(n_food):
+            self.food[j] = self._free_food_spot(j)
+
+    def _free_food_spot(self, n_placed: int) -> tuple[float, float]:
+        c = self.config
+        return arena.free_position(self.rng, c, c.food_radius, self.walls, self.positions,
+                                   c.robot_radius, self.n, self.food, c.food_radius, n_placed)
+
+    def _build_space(self) -> None:
+        c = self.config
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        for x0, y0, x1, y1 in self.walls:
+            seg = pymunk.Segment(space.static_body, (x0, y0), (x1, y1), 0.0)
+            seg.friction = 0.0
+            seg.elasticity = 0.0
+            space.add(seg)
+        self._outer_guard(space)
+        self.bodies = []
+        for i in range(self.n):
+            body = pymunk.Body(1.0, math.inf)
+            body.position = tuple(self.positions[i])
+            body.angle = float(self.angles[i])
+            disc = pymunk.Circle(body, c.robot_radius)
+            disc.friction = 0.0
+            disc.elasticity = 0.0
+            space.add(body, disc)
+            self.bodies.append(body)
+        self.space = space
+        self._pose_buffer = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, self._pose_buffer)
+        body_ids = np.frombuffer(self._pose_buffer.int_buf(), dtype=np.uintp)
+        if [int(b) for b in body_ids[: self.n]] != [b.id for b in self.bodies]:
+            raise RuntimeError("pymunk batch record order differs from body order")
+        self._velocity_records = np.zeros((len(body_ids), 3))
+        self._velocity_buffer = pb.Buffer()
+        self._velocity_buffer.set_float_buf(self._velocity_records)
+
+    def _outer_guard(self, space: pymunk.Space) -> None:
+        """Thick boxes just outside the boundary so no pile-up can push a robot out."""
+        w, h, t = self.config.width, self.config.height, 1000.0
+        for verts in (
+            [(-t, -t), (w + t, -t), (w + t, 0), (-t, 0)],
+            [(-t, h), (w + t, h), (w + t, h + t), (-t, h + t)],
+            [(-t, -t), (0, -t), (0, h + t), (-t, h + t)],
+            [(w, -t), (w + t, -t), (w + t, h + t), (w, h + t)],
+        ):
+            box = pymunk.Poly(space.static_body, verts)
+            box.friction = 0.0
+            box.elasticity = 0.0
+            space.add(box)
+
+    def step(self, actions: np.ndarray) -> None:
+        """Apply (N, 2) commands for one tick, collide, collect and respawn food, then sense."""
+        sensors.command_velocities(actions, self.angles, self.config.max_speed, self.max_turn,
+                                   self._velocity_records)
+        pb.set_space_bodies(self.space, _VELOCITY, self._velocity_buffer)
+        self.space.step(1.0)
+        self._pose_buffer.clear()
+        pb.get_space_bodies(self.space, _POSE, self._pose_buffer)
+        sensors.read_poses(np.frombuffer(self._pose_buffer.float_buf()), self.positions,
+                           self.angles, self.odometry, self.config.max_speed, self.max_turn)
+        if self.foraging:
+            self._collect()
+        self._sense()
+        self.tick += 1
+
+    def _collect(self) -> None:
+        c = self.config
+        taken = sensors.collect_food(self.positions, self.food, c.robot_radius, c.food_radius,
+                                     self.cell, self.nx, self.ny, self._food_start,
+                                     self._food_order, self._collected_by, self.collected)
+        if taken:
+            self.collected_total += taken
+            for j in np.flatnonzero(self._collected_by >= 0):
+                self.food[j] = (-1e9, -1e9)
+                self.food[j] = self._free_food_spot(len(self.food))
+
+    def _sense(self) -> None:
+        c = self.config
+        sensors.sense(self.positions, self.angles, self.food, self.walls, c.robot_radius,
+                      c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
+                      self.cell, self.nx, self.ny, self._robot_start, self._robot_order,
+                      self._food_start, self._food_order, self.sensors)

@@ -1,0 +1,228 @@
+"""The sensor model and the other per-tick spatial kernels, compiled with numba.
+
+Rays start at the robot's centre; the reading is the distance from the robot's rim to the
+first hit, divided by the sensor range (1.0 = nothing in range, 0.0 = touching). Ray k points
+at heading + k * 360/n_rays degrees. Obstacles are walls (zero-thickness segments) and other
+robots (discs); food rays see only food discs. Candidate discs come from a uniform grid whose
+cell is at least the sensing reach, so a robot looks at its 3 x 3 neighbourhood only.
+
+All parameters are arguments (a cached kernel bakes imported globals in as constants).
+"""
+
+import numpy as np
+from numba import njit
+
+from world.arena import point_segment_distance
+
+
+@njit(cache=True)
+def bin_points(points: np.ndarray, n: int, cell: float, nx: int, ny: int,
+               start: np.ndarray, order: np.ndarray) -> None:
+    """Counting sort of the first n points into an nx x ny grid: order[start[c]:start[c+1]]."""
+    start[:] = 0
+    for i in range(n):
+        cx = min(nx - 1, max(0, int(points[i, 0] / cell)))
+        cy = min(ny - 1, max(0, int(points[i, 1] / cell)))
+        start[cy * nx + cx + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    for i in range(n):
+        cx = min(nx - 1, max(0, int(points[i, 0] / cell)))
+        cy = min(ny - 1, max(0, int(points[i, 1] / cell)))
+        c = cy * nx + cx
+        order[fill[c]] = i
+        fill[c] += 1
+
+
+@njit(cache=True)
+def ray_disc(px: float, py: float, ux: float, uy: float, cx: float, cy: float, radius: float) -> float:
+    """Distance from p along unit u to the disc (0 if p is inside); -1 on a miss."""
+    wx = px - cx
+    wy = py - cy
+    b = wx * ux + wy * uy
+    cc = wx * wx + wy * wy - radius * radius
+    if cc <= 0.0:
+        return 0.0
+    disc = b * b - cc
+    if disc < 0.0:
+        return -1.0
+    s = -b - np.sqrt(disc)
+    if s < 0.0:
+        return -1.0
+    return s
+
+
+@njit(cache=True)
+def ray_segment(px: float, py: float, ux: float, uy: float,
+                x0: float, y0: float, x1: float, y1: float) -> float:
+    """Distance from p along unit u to the segment; -1 on a miss (parallel rays miss)."""
+    dx = x1 - x0
+    dy = y1 - y0
+    denom = ux * dy - uy * dx
+    if denom == 0.0:
+        return -1.0
+    ax = x0 - px
+    ay = y0 - py
+    s = (ax * dy - ay * dx) / denom
+    t = (ax * uy - ay * ux) / denom
+    if t < 0.0 or t > 1.0 or s < 0.0:
+        return -1.0
+    return s
+
+
+@njit(cache=True)
+def activation(s: float, robot_radius: float, sensor_range: float) -> float:
+    """Reading for a hit at centre distance s (s < 0: miss)."""
+    if s < 0.0:
+        return 1.0
+    d = s - robot_radius
+    if d <= 0.0:
+        return 0.0
+    if d >= sensor_range:
+        return 1.0
+    return d / sensor_range
+
+
+@njit(cache=True)
+def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np.ndarray,
+          robot_radius: float, food_radius: float, sensor_range: float,
+          ray_cos: np.ndarray, ray_sin: np.ndarray, with_food: bool,
+          cell: float, nx: int, ny: int,
+          robot_start: np.ndarray, robot_order: np.ndarray,
+          food_start: np.ndarray, food_order: np.ndarray, out: np.ndarray) -> None:
+    """Fill out (N, n_rays or 2*n_rays): obstacle readings, then food readings."""
+    n = positions.shape[0]
+    n_rays = ray_cos.shape[0]
+    reach = robot_radius + sensor_range
+    bin_points(positions, n, cell, nx, ny, robot_start, robot_order)
+    n_food = food.shape[0] if with_food else 0
+    if with_food:
+        bin_points(food, n_food, cell, nx, ny, food_start, food_order)
+    dirs = np.empty((n_rays, 2))
+    best = np.empty(n_rays)
+    for i in range(n):
+        px = positions[i, 0]
+        py = positions[i, 1]
+        ca = np.cos(angles[i])
+        sa = np.sin(angles[i])
+        for k in range(n_rays):
+            dirs[k, 0] = ca * ray_cos[k] - sa * ray_sin[k]
+            dirs[k, 1] = sa * ray_cos[k] + ca * ray_sin[k]
+            best[k] = -1.0
+        for w in range(walls.shape[0]):
+            x0, y0, x1, y1 = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
+            if point_segment_distance(px, py, x0, y0, x1, y1) > reach:
+                continue
+            for k in range(n_rays):
+                s = ray_segment(px, py, dirs[k, 0], dirs[k, 1], x0, y0, x1, y1)
+                if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
+                    best[k] = s
+        cxi = min(nx - 1, max(0, int(px / cell)))
+        cyi = min(ny - 1, max(0, int(py / cell)))
+        lim = (reach + robot_radius) ** 2
+        for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
+            for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
+                c = gy * nx + gx
+                for q in range(robot_start[c], robot_start[c + 1]):
+                    j = robot_order[q]
+                    if j == i:
+                        continue
+                    dx = positions[j, 0] - px
+                    dy = positions[j, 1] - py
+                    if dx * dx + dy * dy > lim:
+                        continue
+                    for k in range(n_rays):
+                        s = ray_disc(px, py, dirs[k, 0], dirs[k, 1],
+                                     positions[j, 0], positions[j, 1], robot_radius)
+                        if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
+                            best[k] = s
+        for k in range(n_rays):
+            out[i, k] = activation(best[k], robot_radius, sensor_range)
+        if not with_food:
+            continue
+        for k in range(n_rays):
+            best[k] = -1.0
+        lim = (reach + food_radius) ** 2
+        for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
+            for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
+                c = gy * nx + gx
+                for q in range(food_start[c], food_start[c + 1]):
+                    j = food_order[q]
+                    dx = food[j, 0] - px
+                    dy = food[j, 1] - py
+                    if dx * dx + dy * dy > lim:
+                        continue
+                    for k in range(n_rays):
+                        s = ray_disc(px, py, dirs[k, 0], dirs[k, 1], food[j, 0], food[j, 1],
+                                     food_radius)
+                        if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
+                            best[k] = s
+        for k in range(n_rays):
+            out[i, n_rays + k] = activation(best[k], robot_radius, sensor_range)
+
+
+@njit(cache=True)
+def collect_food(positions: np.ndarray, food: np.ndarray, robot_radius: float, food_radius: float,
+                 cell: float, nx: int, ny: int, food_start: np.ndarray, food_order: np.ndarray,
+                 collected_by: np.ndarray, collected: np.ndarray) -> int:
+    """Assign each food item overlapped by a robot disc to the lowest-id robot overlapping it.
+
+    collected_by (F,) gets the robot id or -1; collected (N,) the count per robot. Returns the total.
+    """
+    n_food = food.shape[0]
+    bin_points(food, n_food, cell, nx, ny, food_start, food_order)
+    collected_by[:] = -1
+    collected[:] = 0
+    lim = (robot_radius + food_radius) ** 2
+    total = 0
+    for i in range(positions.shape[0]):
+        px = positions[i, 0]
+        py = positions[i, 1]
+        cxi = min(nx - 1, max(0, int(px / cell)))
+        cyi = min(ny - 1, max(0, int(py / cell)))
+        for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
+            for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
+                c = gy * nx + gx
+                for q in range(food_start[c], food_start[c + 1]):
+                    j = food_order[q]
+                    if collected_by[j] >= 0:
+                        continue
+                    dx = food[j, 0] - px
+                    dy = food[j, 1] - py
+                    if dx * dx + dy * dy < lim:
+                        collected_by[j] = i
+                        collected[i] += 1
+                        total += 1
+    return total
+
+
+@njit(cache=True)
+def command_velocities(actions: np.ndarray, angles: np.ndarray, max_speed: float, max_turn: float,
+                       records: np.ndarray) -> None:
+    """Write (vx, vy, w) per robot into pymunk batch records (rows beyond N are left zero)."""
+    for i in range(actions.shape[0]):
+        vt = min(1.0, max(-1.0, actions[i, 0])) * max_speed
+        vr = min(1.0, max(-1.0, actions[i, 1])) * max_turn
+        records[i, 0] = np.cos(angles[i]) * vt
+        records[i, 1] = np.sin(angles[i]) * vt
+        records[i, 2] = vr
+
+
+@njit(cache=True)
+def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, odometry: np.ndarray,
+               max_speed: float, max_turn: float) -> None:
+    """Copy poses from pymunk records (angle, x, y) and set odometry = achieved normalised speeds."""
+    for i in range(positions.shape[0]):
+        a = raw[3 * i]
+        x = raw[3 * i + 1]
+        y = raw[3 * i + 2]
+        ca = np.cos(angles[i])
+        sa = np.sin(angles[i])
+        vt = ((x - positions[i, 0]) * ca + (y - positions[i, 1]) * sa) / max_speed
+        vr = (a - angles[i]) / max_turn
+        odometry[i, 0] = min(1.0, max(-1.0, vt))
+        odometry[i, 1] = min(1.0, max(-1.0, vr))
+        positions[i, 0] = x
+        positions[i, 1] = y
+        angles[i] = a
