@@ -22,6 +22,6 @@ class RobotConfig:
     def __post_init__(self) -> None:
         if self.evaluation_jitter >= self.evaluation_ticks:
             raise ValueError(
-                "robot.evaluation_jitter must be less than robot.evaluation_ticks "
-                f"({self.evaluation_jitter} >= {self.evaluation_ticks})"
+                f"robot.evaluation_jitter: {self.evaluation_jitter} is out of range; allowed: "
+                f"0 to robot.evaluation_ticks - 1 ({self.evaluation_ticks - 1})"
             )

@@ -92,16 +92,22 @@ def _check(section: str, f: dataclasses.Field, value: Any) -> Any:
     t = f.type if isinstance(f.type, type) else type(f.default)
     if t is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
-    if isinstance(value, bool) != (t is bool) or not isinstance(value, t):
-        raise ConfigError(f"{key}: expected {_type_name(t)}, got {value!r}")
     meta = f.metadata
-    if "choices" in meta and value not in meta["choices"]:
-        raise ConfigError(f"{key}: {value!r} is not allowed; allowed: {', '.join(meta['choices'])}")
     lo, hi = meta.get("min"), meta.get("max")
+    if "choices" in meta:
+        allowed = ", ".join(meta["choices"])
+    elif lo is not None:
+        allowed = f"{_type_name(t)} from {lo} to {hi}"
+    else:
+        allowed = _type_name(t)
+    if isinstance(value, bool) != (t is bool) or not isinstance(value, t):
+        raise ConfigError(f"{key}: expected {_type_name(t)}, got {value!r}; allowed: {allowed}")
+    if "choices" in meta and value not in meta["choices"]:
+        raise ConfigError(f"{key}: {value!r} is not allowed; allowed: {allowed}")
     if t is float and value != value:
-        raise ConfigError(f"{key}: NaN is not allowed; allowed: {lo} to {hi}")
+        raise ConfigError(f"{key}: NaN is not allowed; allowed: {allowed}")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ConfigError(f"{key}: {value!r} is out of range; allowed: {lo} to {hi}")
+        raise ConfigError(f"{key}: {value!r} is out of range; allowed: {allowed}")
     return value
 
 

@@ -111,18 +111,14 @@ class World:
         self._velocity_buffer.set_float_buf(self._velocity_records)
 
     def _outer_guard(self, space: pymunk.Space) -> None:
-        """Thick boxes just outside the boundary so no pile-up can push a robot out."""
-        w, h, t = self.config.width, self.config.height, 1000.0
-        for verts in (
-            [(-t, -t), (w + t, -t), (w + t, 0), (-t, 0)],
-            [(-t, h), (w + t, h), (w + t, h + t), (-t, h + t)],
-            [(-t, -t), (0, -t), (0, h + t), (-t, h + t)],
-            [(w, -t), (w + t, -t), (w + t, h + t), (w, h + t)],
-        ):
-            box = pymunk.Poly(space.static_body, verts)
-            box.friction = 0.0
-            box.elasticity = 0.0
-            space.add(box)
+        """Thick segments just outside the boundary so no pile-up can push a robot out."""
+        w, h, t = self.config.width, self.config.height, 4 * self.config.robot_radius
+        for a, b in (((-t, -t), (w + t, -t)), ((w + t, -t), (w + t, h + t)),
+                     ((w + t, h + t), (-t, h + t)), ((-t, h + t), (-t, -t))):
+            guard = pymunk.Segment(space.static_body, a, b, t)
+            guard.friction = 0.0
+            guard.elasticity = 0.0
+            space.add(guard)
 
     def step(self, actions: np.ndarray) -> None:
         """Apply (N, 2) commands for one tick, collide, collect and respawn food, then sense."""

@@ -1,0 +1,146 @@
+import json
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from comms import streams
+from robot.medea import RobotBatch
+from swarmevo.config import config_from_dict
+from swarmevo.inline import run_inline
+from swarmevo.simulation import Simulation
+
+
+def small(task="foraging", selection="best", loss=0.0, seed=3, robots=20, steps=1500, latency=0):
+    return config_from_dict({
+        "run": {"task": task, "selection": selection, "robots": robots, "steps": steps,
+                "seed": seed},
+        "world": {"width": 500.0, "height": 400.0, "food": 40},
+        "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40},
+        "comms": {"loss": loss, "latency": latency},
+    })
+
+
+@pytest.mark.parametrize("task", ["foraging", "navigation"])
+def test_same_seed_gives_identical_records(tmp_path, task):
+    cfg = small(task=task, selection="rank", loss=0.3)
+    a = run_inline(cfg, tmp_path / "a")
+    b = run_inline(cfg, tmp_path / "b")
+    ga = (tmp_path / "a" / "generations.csv").read_bytes()
+    assert ga == (tmp_path / "b" / "generations.csv").read_bytes()
+    assert a["swarm_fitness"] == b["swarm_fitness"] and a["lost"] == b["lost"] > 0
+    c = run_inline(small(task=task, selection="rank", loss=0.3, seed=4), tmp_path / "c")
+    assert (tmp_path / "c" / "generations.csv").read_bytes() != ga
+    assert a["deliveries"] > 0 and len(a["swarm_fitness"]) >= 5
+    assert c["generations_complete"] > 0
+
+
+def test_run_directory_contents(tmp_path):
+    cfg = small(selection="tournament")
+    summary = run_inline(cfg, tmp_path / "run")
+    files = {p.name for p in (tmp_path / "run").iterdir()}
+    assert {"config.toml", "generations.csv", "summary.json"} <= files
+    assert not any(name.endswith(".tmp") for name in files)
+    again = config_from_dict(tomllib.loads((tmp_path / "run" / "config.toml").read_text()))
+    assert again == cfg
+    on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert on_disk["swarm_fitness"] == summary["swarm_fitness"]
+    rows = (tmp_path / "run" / "generations.csv").read_text().splitlines()
+    assert rows[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard"
+    table = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
+    # F_s(g) recomputed from the rows equals the summary
+    g = summary["generations_complete"]
+    fs = [table[table[:, 1] == k][:, 4].sum() for k in range(g)]
+    np.testing.assert_allclose(fs, summary["swarm_fitness"])
+    # every robot's generations are consecutive and heard >= 1
+    for r in range(20):
+        gens = table[table[:, 0] == r][:, 1]
+        assert gens.tolist() == list(range(len(gens)))
+    assert table[:, 6].min() >= 1
+    assert sorted(map(tuple, table[:, [3, 0]])) == list(map(tuple, table[:, [3, 0]]))
+
+
+def split_run(cfg, k):
+    """The inline tick order with robots hosted in batches of k (as robot processes would)."""
+    sim = Simulation(cfg)
+    n = cfg.run.robots
+    world, broker = sim.world, sim.broker
+    batches = [RobotBatch(range(i, min(i + k, n)), world.sensors.shape[1], cfg.run.task,
+                          cfg.run.selection, cfg.robot,
+                          [streams.robot_rng(cfg.run.seed, j) for j in range(i, min(i + k, n))], n)
+               for i in range(0, n, k)]
+    records = []
+    for tick in range(cfg.run.steps):
+        for b in batches:
+            sl = slice(b.ids[0], b.ids[-1] + 1)
+            records += b.step(tick, world.sensors[sl], world.odometry[sl], world.collected[sl])
+        cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
+        d = broker.route(tick, cat("evaluating"), cat("generation"), cat("fitness"),
+                         cat("genomes"), world.positions, ~cat("evaluating"))
+        for b in batches:
+            b.receive(d.receivers, d.senders, d.generations, d.fitness, d.genomes)
+        world.step(cat("actions"))
+    return sorted(records, key=lambda r: (r.end_tick, r.robot)), cat("genomes")
+
+
+def test_batch_size_changes_nothing():
+    cfg = small(selection="tournament", loss=0.2, steps=1200)
+    whole, genomes = split_run(cfg, cfg.run.robots)
+    assert len(whole) > 40
+    for k in (1, 7):
+        parts, g = split_run(cfg, k)
+        assert parts == whole
+        assert np.array_equal(g, genomes)
+
+
+def test_latency_runs_and_is_deterministic(tmp_path):
+    cfg = small(latency=3, loss=0.1, steps=800)
+    a = run_inline(cfg, tmp_path / "a")
+    b = run_inline(cfg, tmp_path / "b")
+    assert a["swarm_fitness"] == b["swarm_fitness"] and a["deliveries"] > 0
+
+
+def cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "swarmevo", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--robots", "-3"], "run.robots"),
+    (["--loss", "1.5"], "comms.loss"),
+    (["--set", "run.task=swimming"], "run.task"),
+    (["--set", "run.selection=roulette"], "run.selection"),
+    (["--set", "world.width=wide"], "world.width"),
+    (["--set", "robot.colour=1"], "robot.colour"),
+    (["--set", "robot.evaluation_jitter=5000"], "robot.evaluation_jitter"),
+    (["--set", "bogus.key=1"], "bogus"),
+])
+def test_bad_config_exits_2_naming_the_key_before_writing(tmp_path, args, key):
+    out = tmp_path / "run"
+    p = cli("run", "--mode", "inline", "--out", str(out), *args, cwd=tmp_path)
+    assert p.returncode == 2
+    assert key in p.stderr and "allowed" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "runs").exists()
+
+
+def test_broken_toml_file_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run\nrobots = 3\n")
+    p = cli("run", "--config", str(bad), "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert p.returncode == 2 and "--config" in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_cli_inline_run_with_config_file_and_overrides(tmp_path):
+    conf = tmp_path / "c.toml"
+    conf.write_text(small().to_toml())
+    out = tmp_path / "run"
+    p = cli("run", "--mode", "inline", "--config", str(conf), "--steps", "300",
+            "--set", "run.selection=random", "--out", str(out), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    resolved = tomllib.loads((out / "config.toml").read_text())
+    assert resolved["run"]["steps"] == 300 and resolved["run"]["selection"] == "random"
+    assert resolved["world"]["width"] == 500.0
+    assert p.stderr == ""  # not a terminal: no progress bar

@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from robot.mutation import mutate
+from robot.selection import (
+    rank_probabilities,
+    select_best,
+    select_random,
+    select_rank,
+    select_tournament,
+    selection,
+)
+
+DRAWS = 20_000
+
+
+def frequencies(op, fitness, rng, draws=DRAWS):
+    counts = np.bincount([op(fitness, rng) for _ in range(draws)], minlength=fitness.size)
+    return counts / draws
+
+
+def within(observed, p, draws=DRAWS, sigmas=5.0):
+    se = np.sqrt(p * (1 - p) / draws)
+    return np.all(np.abs(observed - p) <= sigmas * se + 1e-12)
+
+
+def test_best_picks_the_maximum(rng):
+    fitness = np.array([1.0, 7.0, 3.0, -2.0])
+    assert all(select_best(fitness, rng) == 1 for _ in range(100))
+
+
+def test_best_breaks_ties_uniformly(rng):
+    fitness = np.array([5.0, 1.0, 5.0, 5.0])
+    f = frequencies(select_best, fitness, rng)
+    assert f[1] == 0
+    assert within(f[[0, 2, 3]], np.full(3, 1 / 3))
+
+
+def test_rank_frequencies_match_the_formula(rng):
+    fitness = np.array([0.5, 3.0, 1.0, 2.0, -1.0])
+    n = fitness.size
+    f = frequencies(select_rank, fitness, rng)
+    by_rank = f[np.argsort(-fitness)]
+    expected = np.array([(n + 1 - i) / (n * (n + 1) / 2) for i in range(1, n + 1)])
+    np.testing.assert_allclose(rank_probabilities(n), expected)
+    assert within(by_rank, expected)
+
+
+def test_tournament_never_picks_the_worst(rng):
+    for n in (2, 3, 6):
+        fitness = rng.permutation(np.arange(n, dtype=float))
+        worst = int(np.argmin(fitness))
+        picks = {select_tournament(fitness, rng, 2) for _ in range(3000)}
+        assert worst not in picks
+
+
+def test_tournament_samples_without_replacement(rng):
+    # With replacement, the worst of 2 would win whenever it is drawn twice (p = 1/4).
+    fitness = np.array([0.0, 1.0])
+    f = frequencies(lambda fit, r: select_tournament(fit, r, 2), fitness, rng, 4000)
+    assert f[0] == 0.0
+    # binary tournament over 3 distinct values: P(best)=2/3, P(middle)=1/3, P(worst)=0
+    fitness = np.array([2.0, 0.0, 1.0])
+    f = frequencies(lambda fit, r: select_tournament(fit, r, 2), fitness, rng)
+    assert within(f, np.array([2 / 3, 0.0, 1 / 3]))
+
+
+def test_tournament_smaller_population_than_k(rng):
+    assert select_tournament(np.array([3.0]), rng, 2) == 0
+    assert select_tournament(np.array([1.0, 4.0, 2.0]), rng, 5) == 1
+
+
+def test_random_is_uniform_and_ignores_fitness(rng):
+    fitness = np.array([100.0, 0.0, -5.0, 2.0])
+    f = frequencies(select_random, fitness, rng)
+    assert within(f, np.full(4, 0.25))
+
+
+def test_selection_by_name_and_unknown(rng):
+    assert selection("best")(np.array([0.0, 1.0]), rng) == 1
+    with pytest.raises(ValueError, match="allowed"):
+        selection("roulette")
+
+
+def test_mutation_variance(rng):
+    genome = np.zeros(38)
+    children = np.array([mutate(genome, 0.5, rng) for _ in range(4000)])
+    var = children.var(axis=0, ddof=1)
+    # sample variance of 4000 normals: relative standard error sqrt(2/3999) ~ 2.2 %
+    assert np.all(np.abs(var / 0.25 - 1) < 0.12)
+    assert abs(children.mean()) < 0.01
+    assert np.abs(mutate(genome, 5.0, rng, clip=1.0)).max() <= 1.0
+    assert np.array_equal(genome, np.zeros(38))
