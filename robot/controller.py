@@ -7,8 +7,11 @@ within a row the order is sensors (obstacle rays 0..7, then food rays 0..7 when 
 bias, previous v_t, previous v_r. Navigation: n_in = 11, 22 genes; foraging: n_in = 19, 38.
 """
 
+import math
+
 import numpy as np
-from numba import njit
+
+from robot.jit import jit
 
 N_OUTPUTS = 2
 
@@ -23,7 +26,7 @@ def genome_size(n_sensors: int) -> int:
     return n_inputs(n_sensors) * N_OUTPUTS
 
 
-@njit(cache=True)
+@jit
 def act(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: np.ndarray,
         actions: np.ndarray) -> None:
     """Controller outputs for active robots into actions (k, 2), zero for the others.
@@ -45,6 +48,6 @@ def act(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: 
             z += genomes[i, base + n_s]
             z += genomes[i, base + n_s + 1] * previous[i, 0]
             z += genomes[i, base + n_s + 2] * previous[i, 1]
-            actions[i, o] = np.tanh(z)
+            actions[i, o] = math.tanh(z)
         previous[i, 0] = actions[i, 0]
         previous[i, 1] = actions[i, 1]

@@ -1,7 +1,9 @@
 """Task fitness, computed by each robot from its own observation and odometry."""
 
+
 import numpy as np
-from numba import njit
+
+from robot.jit import jit
 
 TASKS = ("navigation", "foraging")
 NAVIGATION = 0
@@ -14,7 +16,7 @@ def task_code(task: str) -> int:
     return TASKS.index(task)
 
 
-@njit(cache=True)
+@jit
 def credit(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray, odometry: np.ndarray,
            collected: np.ndarray, task: int, n_obstacle: int) -> None:
     """Add one tick's reward to each credited robot's accumulated fitness.

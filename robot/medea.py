@@ -11,14 +11,15 @@ Every robot draws from its own generator only (T_e, selection, mutation, initial
 and the kernels loop per robot, so batching changes nothing.
 """
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from robot import controller, fitness
 from robot.config import RobotConfig
+from robot.jit import jit
 from robot.mutation import mutate
 from robot.selection import selection
 
@@ -35,7 +36,7 @@ class GenerationRecord(NamedTuple):
     heard: int
 
 
-@njit(cache=True)
+@jit
 def _advance(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray) -> tuple:
     """End-of-tick bookkeeping: count down phases; returns (n evaluating, any phase now over)."""
     n_eval = 0
@@ -50,7 +51,7 @@ def _advance(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray
     return n_eval, due
 
 
-@njit(cache=True)
+@jit
 def _hear(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
           generations: np.ndarray, fit: np.ndarray, genomes: np.ndarray, evaluating: np.ndarray,
           heard_sender: np.ndarray, heard_generation: np.ndarray, heard_fitness: np.ndarray,
@@ -67,12 +68,12 @@ def _hear(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
         i = local_of[r]
         if i < 0 or evaluating[i]:
             continue
-        if genomes.shape[1] != n_genes or not np.isfinite(fit[d]):
+        if genomes.shape[1] != n_genes or not math.isfinite(fit[d]):
             rejected += 1
             continue
         ok = True
         for g in range(n_genes):
-            if not np.isfinite(genomes[d, g]):
+            if not math.isfinite(genomes[d, g]):
                 ok = False
                 break
         if not ok:

@@ -55,9 +55,17 @@ def cmd_run(argv: list[str]) -> int:
         print(f"swarmevo run: --out {out} exists and is not empty; allowed: a new or empty "
               "directory (or pass --force)", file=sys.stderr)
         return 2
+    from swarmevo.launcher import RunFailed
     from swarmevo.runner import run
 
-    summary = run(config, out, progress=None if not args.quiet else False)
+    try:
+        summary = run(config, out, progress=None if not args.quiet else False)
+    except RunFailed as e:
+        print(f"swarmevo run: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"swarmevo run: interrupted; partial records in {out}", file=sys.stderr)
+        return 130
     fs = summary.get("swarm_fitness") or []
     last = f"{fs[-1]:.6g}" if fs else "n/a"
     print(f"{out}: {summary['ticks']} ticks in {summary['wall_s']:.2f} s "

@@ -17,6 +17,8 @@ from robot.selection import SELECTIONS
 from world.config import WorldConfig
 
 MODES = ("inline", "distributed")
+CLOCKS = ("lockstep", "realtime")
+BROKER_HOSTS = ("world", "separate")
 
 
 class ConfigError(ValueError):
@@ -25,7 +27,8 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class RunConfig:
-    """What to run: mode, task, selection method, swarm size, length and seed."""
+    """What to run: mode, task, selection method, swarm size, length and seed; and, for the
+    distributed mode, the clock, the lockstep deadline, robots per process and the broker's host."""
 
     mode: str = field(default="inline", metadata={"choices": MODES})
     task: str = field(default="foraging", metadata={"choices": TASKS})
@@ -33,6 +36,12 @@ class RunConfig:
     robots: int = field(default=50, metadata={"min": 1, "max": 100_000})
     steps: int = field(default=6000, metadata={"min": 1, "max": 10**10})
     seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1})
+    clock: str = field(default="lockstep", metadata={"choices": CLOCKS})
+    tick_hz: float = field(default=100.0, metadata={"min": 0.1, "max": 100_000.0})
+    deadline_s: float = field(default=2.0, metadata={"min": 0.001, "max": 3600.0})
+    robots_per_process: int = field(default=1, metadata={"min": 1, "max": 100_000})
+    broker_in: str = field(default="world", metadata={"choices": BROKER_HOSTS})
+    start_timeout_s: float = field(default=120.0, metadata={"min": 1.0, "max": 3600.0})
 
 
 SECTIONS: dict[str, type] = {

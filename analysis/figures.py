@@ -1,0 +1,125 @@
+"""The report's figures as PNG files (matplotlib, Agg backend, no display needed).
+
+Each function draws one figure from plain data and writes it to `path`; none
+reads run directories, so the figures can be redrawn from any source.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+DPI = 110
+
+
+Curve = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def median_curve(runs: Sequence[np.ndarray]) -> Curve:
+    """(generations, median, Q1, Q3) of F_s over runs, per generation.
+
+    Runs may differ in length: a generation is kept while at least half of
+    the runs have it, and its statistics use the runs that have it.
+    """
+    lengths = np.array([len(r) for r in runs])
+    if lengths.size == 0 or lengths.max() == 0:
+        empty = np.zeros(0)
+        return empty, empty, empty, empty
+    kept = int(np.sort(lengths)[::-1][(lengths.size - 1) // 2])  # longest G with >= half the runs
+    table = np.full((lengths.size, kept), np.nan)
+    for i, run in enumerate(runs):
+        n = min(len(run), kept)
+        table[i, :n] = run[:n]
+    q1, median, q3 = np.nanpercentile(table, [25, 50, 75], axis=0)
+    return np.arange(kept), median, q1, q3
+
+
+def fitness_curves(series: Mapping[str, Sequence[np.ndarray]], path: Path, title: str) -> None:
+    """Median F_s per generation per selection method, with its inter-quartile band."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for selection, runs in series.items():
+        generations, median, q1, q3 = median_curve(runs)
+        if generations.size == 0:
+            continue
+        (line,) = ax.plot(generations, median, label=f"{selection} (n={len(runs)})", lw=1.4)
+        ax.fill_between(generations, q1, q3, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("swarm fitness $F_s$ (median, IQR band)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def measure_boxes(
+    values: Mapping[str, Mapping[str, Sequence[float]]],
+    not_significant: Mapping[str, Sequence[tuple[str, str]]],
+    path: Path,
+    title: str,
+) -> None:
+    """Box plots of each measure per selection method, one panel per measure.
+
+    `values[measure][selection]` are the runs' values; `not_significant[measure]`
+    lists the pairs of methods whose difference is not significant, drawn as
+    brackets labelled "n.s." above the boxes.
+    """
+    measures = list(values)
+    fig, axes = plt.subplots(1, len(measures), figsize=(3.2 * len(measures), 4.2), squeeze=False)
+    for ax, measure in zip(axes[0], measures, strict=True):
+        selections = list(values[measure])
+        data = [np.asarray(values[measure][s], dtype=float) for s in selections]
+        ax.boxplot(data, tick_labels=selections)
+        ax.set_title(measure)
+        ax.tick_params(axis="x", labelrotation=30, labelsize="small")
+        _brackets(ax, selections, data, not_significant.get(measure, ()))
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def _brackets(ax, selections: list[str], data: list[np.ndarray], pairs) -> None:
+    """Draw one stacked bracket per pair, above every box."""
+    filled = [d for d in data if d.size]
+    if not pairs or not filled:
+        return
+    low = min(float(d.min()) for d in filled)
+    top = max(float(d.max()) for d in filled)
+    step = (top - low) * 0.08 or 1.0
+    for level, (a, b) in enumerate(pairs, start=1):
+        x1, x2 = selections.index(a) + 1, selections.index(b) + 1
+        y = top + level * step
+        ax.plot([x1, x1, x2, x2], [y - step * 0.3, y, y, y - step * 0.3], color="0.3", lw=0.8)
+        ax.text((x1 + x2) / 2, y, "n.s.", ha="center", va="bottom", fontsize="x-small")
+    ax.set_ylim(top=top + (len(pairs) + 1) * step)
+
+
+def loss_curves(
+    points: Mapping[str, Mapping[float, Sequence[float]]], path: Path, title: str, measure: str
+) -> None:
+    """Median of `measure` against packet loss, one line per selection method, IQR as error bars.
+
+    `points[selection][loss]` are the runs' values at that loss level.
+    """
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for selection, by_loss in points.items():
+        losses = sorted(by_loss)
+        q1, median, q3 = np.array([np.percentile(by_loss[p], [25, 50, 75]) for p in losses]).T
+        ax.errorbar(losses, median, yerr=[median - q1, q3 - median], marker="o", capsize=3,
+                    label=selection)
+    ax.set_xlabel("packet loss probability")
+    ax.set_ylabel(f"{measure} (median, IQR)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)

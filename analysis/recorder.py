@@ -1,0 +1,212 @@
+"""The recorder node: writes generations.csv and summary.json from telemetry.
+
+Lockstep: the rows of tick t are written, in robot order, once STATE(t + 1) (whose flags say
+which robots finished a generation at t) and all those TELEMETRY messages are in, so the file
+is the same as the inline runner's. Realtime: rows are written as they arrive. summary.json is
+written last, after the world's END and the other nodes' STATS (or a timeout), atomically.
+A rerun recording, when enabled, is fed from the same messages (see analysis/recording.py).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic
+from comms import protocol as P
+from comms import runfile
+from comms.session import Mailbox, is_put, open_session
+
+STATS_WAIT_S = 5.0
+
+
+class RecorderNode:
+    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
+                 out: Path, observer: Any = None) -> None:
+        run = doc["run"]
+        self.keys, self.out = keys, Path(out)
+        self.n = int(run["robots"])
+        self.steps = int(run["steps"])
+        self.lockstep = run.get("clock", "lockstep") == "lockstep"
+        self.observer = observer
+        self.writer = GenerationsWriter(self.out / "generations.csv")
+        self.swarm = SwarmFitness(self.n)
+        self.rows: dict[int, dict[int, P.Telemetry]] = {}
+        self.expected: dict[int, set[int]] = {}
+        self.written_through = -1
+        self.end: dict | None = None
+        self.stats: dict[str, dict] = {}
+        self.robot_processes: set[str] = set()
+        self.robot_processes_seen: set[str] = set()
+        self.world_gone = False
+        self.malformed = self.foreign = 0
+        self.received = {"telemetry": 0, "state": 0}
+        self.subs = [mailbox.subscribe(session, keys.telemetry("*"), "telemetry"),
+                     mailbox.subscribe(session, keys.state, "state"),
+                     mailbox.subscribe(session, keys.end, "end"),
+                     mailbox.subscribe(session, keys.stats_all, "stats"),
+                     mailbox.watch(session, keys.alive("robots", "*"), "alive-robots"),
+                     mailbox.watch(session, keys.alive("world"), "alive-world")]
+
+    def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
+        try:
+            if tag == "telemetry":
+                self._on_telemetry(key, P.Telemetry.decode(payload))
+            elif tag == "state":
+                self._on_state(P.State.decode(payload))
+            elif tag == "end":
+                self.end = P.decode_json(payload, P.Kind.END)[1]
+            elif tag == "stats":
+                body = P.decode_json(payload, P.Kind.STATS)[1]
+                self.stats[key.rsplit("/stats/", 1)[-1]] = body
+            elif tag == "alive-robots":
+                name = key.rsplit("/", 1)[-1]
+                if is_put(kind):
+                    self.robot_processes.add(name)
+                    self.robot_processes_seen.add(name)
+                else:
+                    self.robot_processes.discard(name)
+            elif tag == "alive-world" and not is_put(kind):
+                self.world_gone = True
+        except P.MalformedMessage:
+            self.malformed += 1
+
+    def _on_telemetry(self, key: str, t: P.Telemetry) -> None:
+        self.received["telemetry"] += 1
+        if t.robot != self.keys.robot_id(key) or t.robot >= self.n:
+            self.foreign += 1
+            return
+        if not self.lockstep:
+            self._write([t])
+            return
+        if t.end_tick > self.written_through:
+            self.rows.setdefault(t.end_tick, {})[t.robot] = t
+            self._flush()
+
+    def _on_state(self, s: P.State) -> None:
+        self.received["state"] += 1
+        if self.observer is not None:
+            self.observer.world_state(s)
+        if self.lockstep and s.tick >= 1:
+            done = (s.flags & P.GENERATION_DONE) != 0
+            self.expected[s.tick - 1] = {int(i) for i in done.nonzero()[0]}
+            self._flush()
+
+    def _flush(self) -> None:
+        while self.written_through + 1 in self.expected:
+            t = self.written_through + 1
+            got = self.rows.get(t, {})
+            if not self.expected[t] <= got.keys():
+                return
+            self._write([got[r] for r in sorted(got)])
+            self.rows.pop(t, None)
+            del self.expected[t]
+            self.written_through = t
+
+    def _write(self, records: list[P.Telemetry]) -> None:
+        if not records:
+            return
+        self.writer.write([r.row() for r in records])
+        for r in records:
+            try:
+                self.swarm.add(r.robot, r.generation, r.fitness)
+            except ValueError:
+                self.malformed += 1
+            if self.observer is not None:
+                self.observer.generation(r)
+
+    @property
+    def complete(self) -> bool:
+        """Every record of the run is written (lockstep) or the world has ended (realtime)."""
+        if self.end is None:
+            return False
+        return not self.lockstep or self.written_through >= self.steps - 1
+
+    def stats_complete(self) -> bool:
+        need = {"world/world", "broker/broker"}
+        need |= {f"robots/{p}" for p in self.robot_processes}
+        return need <= self.stats.keys()
+
+    def summary(self, wall_total: float) -> dict:
+        end = self.end or {}
+        world = self.stats.get("world/world", {})
+        broker = self.stats.get("broker/broker", {})
+        robots = [v for k, v in self.stats.items() if k.startswith("robots/")]
+        messages: dict[str, dict[str, int]] = {}
+        for node in [world, broker, *robots, {"received": self.received}]:
+            for direction in ("sent", "received"):
+                for key, count in node.get(direction, {}).items():
+                    entry = messages.setdefault(key, {"sent": 0, "received": 0})
+                    entry[direction] += count
+        malformed = self.malformed + sum(int(n.get("malformed", 0)) for n in
+                                          [world, broker, *robots])
+        foreign = self.foreign + sum(int(n.get("foreign", 0)) for n in [world, broker, *robots])
+        return {
+            "mode": "distributed", "clock": end.get("clock"),
+            "ticks": end.get("ticks"), "wall_s": end.get("wall_s"),
+            "ticks_per_s": end.get("ticks_per_s"), "wall_total_s": wall_total,
+            "generations_complete": self.swarm.complete, "generation_rows": self.writer.rows,
+            "swarm_fitness": self.swarm.values(),
+            "broadcasts": broker.get("broadcasts"), "deliveries": broker.get("deliveries"),
+            "lost": broker.get("lost"), "missing_broadcasts": broker.get("missing_broadcasts"),
+            "rejected": sum(int(r.get("rejected", 0)) for r in robots),
+            "late": end.get("late"), "stale": end.get("stale"),
+            "malformed": malformed, "foreign": foreign,
+            "robots_lost": end.get("robots_lost", {}),
+            "food_collected": end.get("food_collected"),
+            "records_complete": self.complete,
+            "stats_from": sorted(self.stats),
+            "messages": messages,
+        }
+
+    def close(self) -> None:
+        self.writer.close()
+        if self.observer is not None:
+            self.observer.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = runfile.node_parser("python -m analysis.recorder", "The recorder node.")
+    p.add_argument("--out", type=Path, required=True, help="the run directory")
+    args: argparse.Namespace = p.parse_args(argv)
+    runfile.exit_on_sigterm()
+    doc = runfile.load(args.config)
+    keys = P.Keys(args.run_id)
+    args.out.mkdir(parents=True, exist_ok=True)
+    session = open_session("client", args.connect, config_file=args.zenoh_config)
+    start = time.perf_counter()
+    node = None
+    try:
+        mailbox = Mailbox()
+        node = RecorderNode(session, keys, doc, mailbox, args.out)
+        token = session.liveliness().declare_token(keys.alive("recorder"))
+        stop_at: float | None = None
+        while True:
+            item = mailbox.get(0.1)
+            if item is not None:
+                node.handle(*item)
+            if node.end is not None and stop_at is None:
+                stop_at = time.monotonic() + STATS_WAIT_S
+            if node.complete and node.stats_complete():
+                break
+            if stop_at is not None and time.monotonic() > stop_at:
+                break
+            if node.world_gone and node.end is None:
+                print("recorder: the world went away before the end of the run", file=sys.stderr)
+                break
+        summary = node.summary(time.perf_counter() - start)
+        node.close()
+        write_json_atomic(args.out / "summary.json", summary)
+        token.undeclare()
+        return 0 if node.complete else 1
+    finally:
+        if node is not None:
+            node.close()
+        session.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

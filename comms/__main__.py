@@ -1,0 +1,5 @@
+import sys
+
+from comms.node import main
+
+sys.exit(main())

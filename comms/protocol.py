@@ -1,0 +1,361 @@
+"""The wire protocol: key expressions and the codecs of every message (docs/protocol.md).
+
+Every payload starts with the same 8-byte header, little-endian: version u8, kind u8, count u16,
+tick u32. A payload whose version is not VERSION, whose kind is not the expected one, or whose
+length does not match its count is rejected with MalformedMessage (receivers count and drop it).
+Bulk fields are float64, so readings and commands cross the wire exactly.
+"""
+
+import json
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+VERSION = 1
+HEADER = struct.Struct("<BBHI")
+N_RAYS = 8
+
+
+class Kind(IntEnum):
+    SENSE = 1
+    ACT = 2
+    BROADCAST = 3
+    INBOX = 4
+    TELEMETRY = 5
+    STATE = 6
+    END = 7
+    STATS = 8
+    PROGRESS = 9
+
+
+class MalformedMessage(ValueError):
+    """A payload that does not decode; receivers drop it and count it."""
+
+
+# Flags carried per robot in SENSE (for that robot) and STATE (for all robots).
+ACT_RECEIVED = 1   # the robot's command for the previous tick arrived in time (lockstep)
+LISTENING = 2      # it was listening at the previous tick (expects an INBOX for that tick)
+BROADCAST_SENT = 4  # it broadcast at the previous tick
+GENERATION_DONE = 8  # it finished a generation at the previous tick (sent TELEMETRY)
+ALIVE = 16         # its liveliness token is present
+
+
+def n_sensors(task: str) -> int:
+    """Sensor readings per robot: 8 obstacle rays, plus 8 food rays when foraging."""
+    return 2 * N_RAYS if task == "foraging" else N_RAYS
+
+
+class Keys:
+    """Key expressions of one run: everything lives under swarmevo/<run_id>/."""
+
+    def __init__(self, run_id: str) -> None:
+        if not run_id or any(c in run_id for c in "/*$?#"):
+            raise ValueError(f"run id {run_id!r} must be a non-empty key chunk")
+        self.root = f"swarmevo/{run_id}"
+
+    def robot(self, robot: int | str, topic: str) -> str:
+        return f"{self.root}/robot/{robot}/{topic}"
+
+    def sense(self, robot: int | str) -> str:
+        return self.robot(robot, "sense")
+
+    def act(self, robot: int | str) -> str:
+        return self.robot(robot, "act")
+
+    def broadcast(self, robot: int | str) -> str:
+        return self.robot(robot, "broadcast")
+
+    def inbox(self, robot: int | str) -> str:
+        return self.robot(robot, "inbox")
+
+    def telemetry(self, robot: int | str) -> str:
+        return self.robot(robot, "telemetry")
+
+    @property
+    def state(self) -> str:
+        return f"{self.root}/world/state"
+
+    @property
+    def end(self) -> str:
+        return f"{self.root}/world/end"
+
+    @property
+    def progress(self) -> str:
+        return f"{self.root}/world/progress"
+
+    def stats(self, role: str, name: str = "*") -> str:
+        return f"{self.root}/stats/{role}/{name}"
+
+    @property
+    def stats_all(self) -> str:
+        return f"{self.root}/stats/**"
+
+    def alive(self, role: str, name: str | int = "") -> str:
+        return f"{self.root}/alive/{role}" + (f"/{name}" if name != "" else "")
+
+    def robot_id(self, key: str) -> int:
+        """The robot id in a robot/<id>/... key (MalformedMessage if not one of ours)."""
+        prefix = self.root + "/robot/"
+        if not key.startswith(prefix):
+            raise MalformedMessage(f"key {key} is not a robot key of this run")
+        chunk = key[len(prefix):].split("/", 1)[0]
+        if not chunk.isdigit():
+            raise MalformedMessage(f"key {key} has no robot id")
+        return int(chunk)
+
+
+def _header(payload: bytes, kind: Kind, size: int | None = None) -> tuple[int, int]:
+    if len(payload) < HEADER.size:
+        raise MalformedMessage(f"{kind.name}: {len(payload)} bytes is shorter than the header")
+    version, k, count, tick = HEADER.unpack_from(payload)
+    if version != VERSION:
+        raise MalformedMessage(f"{kind.name}: version {version}, expected {VERSION}")
+    if k != kind:
+        raise MalformedMessage(f"{kind.name}: kind {k}, expected {int(kind)}")
+    if size is not None and len(payload) != size:
+        raise MalformedMessage(f"{kind.name}: {len(payload)} bytes, expected {size}")
+    return count, tick
+
+
+def _dtype(fields: list[tuple]) -> np.dtype:
+    return np.dtype([("version", "u1"), ("kind", "u1"), ("count", "<u2"), ("tick", "<u4"),
+                     *fields])
+
+
+def sense_dtype(n: int) -> np.dtype:
+    return _dtype([("robot", "<u4"), ("flags", "<u4"), ("collected", "<u4"), ("pad", "<u4"),
+                   ("sensors", "<f8", (n,)), ("odometry", "<f8", (2,))])
+
+
+@dataclass(frozen=True)
+class Sense:
+    """world -> robot/<id>/sense: the readings of tick `tick` for one robot."""
+
+    tick: int
+    robot: int
+    flags: int
+    collected: int
+    sensors: np.ndarray
+    odometry: np.ndarray
+
+    def encode(self) -> bytes:
+        return encode_senses(self.tick, np.array([self.robot]), np.array([self.flags]),
+                             np.array([self.collected]), self.sensors[None, :],
+                             self.odometry[None, :])[0]
+
+    @staticmethod
+    def decode(payload: bytes) -> "Sense":
+        count, _ = _header(payload, Kind.SENSE)
+        dt = sense_dtype(count)
+        if len(payload) != dt.itemsize:
+            raise MalformedMessage(f"SENSE: {len(payload)} bytes, expected {dt.itemsize}")
+        r = np.frombuffer(payload, dt)[0]
+        return Sense(int(r["tick"]), int(r["robot"]), int(r["flags"]), int(r["collected"]),
+                     r["sensors"].copy(), r["odometry"].copy())
+
+
+def encode_senses(tick: int, robots: np.ndarray, flags: np.ndarray, collected: np.ndarray,
+                  sensors: np.ndarray, odometry: np.ndarray) -> list[bytes]:
+    """SENSE payloads for many robots at once (one numpy record array, sliced)."""
+    n = sensors.shape[1]
+    rec = np.zeros(len(robots), sense_dtype(n))
+    rec["version"] = VERSION
+    rec["kind"] = Kind.SENSE
+    rec["count"] = n
+    rec["tick"] = tick
+    rec["robot"] = robots
+    rec["flags"] = flags
+    rec["collected"] = collected
+    rec["sensors"] = sensors
+    rec["odometry"] = odometry
+    raw = rec.tobytes()
+    size = rec.dtype.itemsize
+    return [raw[i * size:(i + 1) * size] for i in range(len(robots))]
+
+
+ACT = struct.Struct("<BBHIIIdd")
+
+
+@dataclass(frozen=True)
+class Act:
+    """robot -> robot/<id>/act: the command (v_t, v_r) for tick `tick`, and the robot's flags."""
+
+    tick: int
+    robot: int
+    flags: int
+    v_t: float
+    v_r: float
+
+    def encode(self) -> bytes:
+        return ACT.pack(VERSION, Kind.ACT, 0, self.tick, self.robot, self.flags, self.v_t, self.v_r)
+
+    @staticmethod
+    def decode(payload: bytes) -> "Act":
+        _header(payload, Kind.ACT, ACT.size)
+        _, _, _, tick, robot, flags, vt, vr = ACT.unpack(payload)
+        return Act(tick, robot, flags, vt, vr)
+
+
+GENOME_HEAD = struct.Struct("<IId")  # sender, generation, fitness
+
+
+@dataclass(frozen=True)
+class Broadcast:
+    """robot -> robot/<id>/broadcast: genome and current fitness, sent every evaluation tick."""
+
+    tick: int
+    sender: int
+    generation: int
+    fitness: float
+    genome: np.ndarray
+
+    def encode(self) -> bytes:
+        g = np.ascontiguousarray(self.genome, dtype="<f8")
+        return (HEADER.pack(VERSION, Kind.BROADCAST, g.size, self.tick)
+                + GENOME_HEAD.pack(self.sender, self.generation, self.fitness) + g.tobytes())
+
+    @staticmethod
+    def decode(payload: bytes) -> "Broadcast":
+        count, tick = _header(payload, Kind.BROADCAST)
+        size = HEADER.size + GENOME_HEAD.size + 8 * count
+        if len(payload) != size:
+            raise MalformedMessage(f"BROADCAST: {len(payload)} bytes, expected {size}")
+        sender, generation, fitness = GENOME_HEAD.unpack_from(payload, HEADER.size)
+        genome = np.frombuffer(payload, "<f8", count, HEADER.size + GENOME_HEAD.size).copy()
+        return Broadcast(tick, sender, generation, fitness, genome)
+
+
+INBOX_HEAD = struct.Struct("<II")  # receiver, genes per genome
+
+
+@dataclass(frozen=True)
+class Inbox:
+    """broker -> robot/<id>/inbox: every genome delivered to one listening robot at one tick.
+
+    Sent to every robot that was listening at that tick, also when nothing reached it, so a
+    robot in lockstep knows its deliveries for the tick are complete."""
+
+    tick: int
+    receiver: int
+    senders: np.ndarray
+    generations: np.ndarray
+    fitness: np.ndarray
+    genomes: np.ndarray  # (count, genes)
+
+    def encode(self) -> bytes:
+        d, g = self.genomes.shape
+        rows = np.zeros(d, np.dtype([("sender", "<u4"), ("generation", "<u4"),
+                                     ("fitness", "<f8"), ("genome", "<f8", (g,))]))
+        rows["sender"] = self.senders
+        rows["generation"] = self.generations
+        rows["fitness"] = self.fitness
+        rows["genome"] = self.genomes
+        return (HEADER.pack(VERSION, Kind.INBOX, d, self.tick)
+                + INBOX_HEAD.pack(self.receiver, g) + rows.tobytes())
+
+    @staticmethod
+    def decode(payload: bytes) -> "Inbox":
+        count, tick = _header(payload, Kind.INBOX)
+        if len(payload) < HEADER.size + INBOX_HEAD.size:
+            raise MalformedMessage("INBOX: truncated")
+        receiver, g = INBOX_HEAD.unpack_from(payload, HEADER.size)
+        dt = np.dtype([("sender", "<u4"), ("generation", "<u4"), ("fitness", "<f8"),
+                       ("genome", "<f8", (g,))])
+        size = HEADER.size + INBOX_HEAD.size + count * dt.itemsize
+        if len(payload) != size:
+            raise MalformedMessage(f"INBOX: {len(payload)} bytes, expected {size}")
+        rows = np.frombuffer(payload, dt, count, HEADER.size + INBOX_HEAD.size)
+        return Inbox(tick, receiver, rows["sender"].astype(np.int64),
+                     rows["generation"].astype(np.int64), rows["fitness"].copy(),
+                     rows["genome"].reshape(count, g).copy())
+
+
+TELEMETRY = struct.Struct("<BBHIIIIIdIIII")
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """robot -> robot/<id>/telemetry: one finished generation (tick = end_tick)."""
+
+    robot: int
+    generation: int
+    start_tick: int
+    end_tick: int
+    fitness: float
+    parent: int
+    heard: int
+    incarnation: int = 0
+
+    def encode(self) -> bytes:
+        return TELEMETRY.pack(VERSION, Kind.TELEMETRY, 0, self.end_tick, self.robot,
+                              self.generation, self.start_tick, self.end_tick, self.fitness,
+                              self.parent, self.heard, self.incarnation, 0)
+
+    @staticmethod
+    def decode(payload: bytes) -> "Telemetry":
+        _header(payload, Kind.TELEMETRY, TELEMETRY.size)
+        f = TELEMETRY.unpack(payload)
+        return Telemetry(f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11])
+
+    def row(self) -> tuple:
+        return (self.robot, self.generation, self.start_tick, self.end_tick, self.fitness,
+                self.parent, self.heard)
+
+
+STATE_HEAD = struct.Struct("<II")  # n_food, reserved
+
+
+@dataclass(frozen=True)
+class State:
+    """world -> world/state: poses at tick `tick`, every robot's flags for tick - 1, food."""
+
+    tick: int
+    flags: np.ndarray  # (N,) uint8
+    poses: np.ndarray  # (N, 3): x, y, angle
+    food: np.ndarray  # (F, 2)
+
+    def encode(self) -> bytes:
+        n = self.flags.size
+        pad = (-n) % 8
+        return b"".join((
+            HEADER.pack(VERSION, Kind.STATE, n, self.tick),
+            STATE_HEAD.pack(self.food.shape[0], 0),
+            np.asarray(self.flags, "u1").tobytes(), bytes(pad),
+            np.ascontiguousarray(self.poses, "<f8").tobytes(),
+            np.ascontiguousarray(self.food, "<f8").tobytes()))
+
+    @staticmethod
+    def decode(payload: bytes) -> "State":
+        n, tick = _header(payload, Kind.STATE)
+        if len(payload) < HEADER.size + STATE_HEAD.size:
+            raise MalformedMessage("STATE: truncated")
+        n_food, _ = STATE_HEAD.unpack_from(payload, HEADER.size)
+        off = HEADER.size + STATE_HEAD.size
+        flags_size = n + (-n) % 8
+        size = off + flags_size + 24 * n + 16 * n_food
+        if len(payload) != size:
+            raise MalformedMessage(f"STATE: {len(payload)} bytes, expected {size}")
+        flags = np.frombuffer(payload, "u1", n, off).copy()
+        off += flags_size
+        poses = np.frombuffer(payload, "<f8", 3 * n, off).reshape(n, 3).copy()
+        food = np.frombuffer(payload, "<f8", 2 * n_food, off + 24 * n).reshape(n_food, 2).copy()
+        return State(tick, flags, poses, food)
+
+
+def encode_json(kind: Kind, tick: int, body: dict[str, Any]) -> bytes:
+    """END, STATS and PROGRESS: the header then a UTF-8 JSON object (not on the hot path)."""
+    return HEADER.pack(VERSION, kind, 0, tick) + json.dumps(body).encode()
+
+
+def decode_json(payload: bytes, kind: Kind) -> tuple[int, dict[str, Any]]:
+    _, tick = _header(payload, kind)
+    try:
+        body = json.loads(payload[HEADER.size:].decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise MalformedMessage(f"{kind.name}: bad JSON: {e}") from None
+    if not isinstance(body, dict):
+        raise MalformedMessage(f"{kind.name}: JSON body is not an object")
+    return tick, body

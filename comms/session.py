@@ -1,0 +1,85 @@
+"""Zenoh session setup, secure by default: loopback only, no scouting, explicit endpoints.
+
+Nodes are clients of the run's router; only the router listens, on 127.0.0.1 unless the user
+passes a zenoh config file of their own (which then decides endpoints, scouting, TLS, ACLs).
+"""
+
+import json
+import queue
+import socket
+from collections.abc import Callable
+from pathlib import Path
+
+import zenoh
+
+BLOCK = zenoh.CongestionControl.BLOCK
+
+
+def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[str] | tuple = (),
+           config_file: Path | None = None) -> zenoh.Config:
+    """A zenoh Config; without config_file: multicast and gossip scouting off."""
+    conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen or mode != "router":
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if not config_file:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("scouting/gossip/enabled", "false")
+    return conf
+
+
+def open_session(mode: str = "client", connect: list[str] | tuple = (),
+                 listen: list[str] | tuple = (), config_file: Path | None = None) -> zenoh.Session:
+    zenoh.try_init_log_from_env()
+    return zenoh.open(config(mode, connect, listen, config_file))
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago on host."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+class Mailbox:
+    """One queue for every subscription of a process: callbacks only enqueue (tag, key, bytes);
+    the main thread takes messages in order and does all the work."""
+
+    def __init__(self) -> None:
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+
+    def handler(self, tag: str) -> Callable[[zenoh.Sample], None]:
+        put = self._q.put
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            put((tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind))
+
+        return on_sample
+
+    def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
+        return session.declare_subscriber(key, self.handler(tag))
+
+    def watch(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
+        """Liveliness of tokens matching key, current ones included (history)."""
+        return session.liveliness().declare_subscriber(key, self.handler(tag), history=True)
+
+    def get(self, timeout: float | None) -> tuple | None:
+        try:
+            return self._q.get(timeout=timeout) if timeout is None or timeout > 0 \
+                else self._q.get_nowait()
+        except queue.Empty:
+            return None
+
+    def put(self, item: tuple) -> None:
+        self._q.put(item)
+
+
+def publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher that blocks rather than drops under congestion (measured: default dropped ~15 %)."""
+    return session.declare_publisher(key, congestion_control=BLOCK)
+
+
+def is_put(kind: zenoh.SampleKind) -> bool:
+    return kind == zenoh.SampleKind.PUT

@@ -1,0 +1,16 @@
+"""python -m swarmevo.host_world: the world node with the broker node as its guest, in one
+process and one zenoh session; the broker still speaks only through its keys."""
+
+import sys
+
+from comms.node import BrokerNode
+from world.node import serve
+
+
+def main(argv: list[str] | None = None) -> int:
+    return serve(argv, make_guests=lambda session, keys, doc, mailbox: [
+        BrokerNode(session, keys, doc, mailbox)])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

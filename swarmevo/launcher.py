@@ -1,0 +1,207 @@
+"""The distributed launcher: a loopback zenoh router, then the world (with or without the
+broker), the robot processes and the recorder, each in its own process group; supervises them
+and stops them all on completion, Ctrl-C, SIGTERM or a failed component."""
+
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from analysis.records import write_json_atomic, write_text_atomic
+from comms import protocol as P
+from comms.session import free_port, open_session
+from swarmevo.config import Config
+from swarmevo.progress import Progress
+
+STOP_GRACE_S = 3.0
+RECORDER_GRACE_S = 30.0
+
+
+class RunFailed(RuntimeError):
+    """A component the run cannot do without exited abnormally."""
+
+
+@dataclass
+class Child:
+    role: str
+    name: str
+    proc: subprocess.Popen
+    log: Path
+    returncode: int | None = None
+    ended_at: float | None = None
+
+
+@dataclass
+class Launch:
+    """The processes of one distributed run."""
+
+    config: Config
+    out: Path
+    run_id: str = field(default_factory=lambda: secrets.token_hex(6))
+    zenoh_config: Path | None = None
+    children: list[Child] = field(default_factory=list)
+
+    def spawn(self, role: str, name: str, module: str, endpoint: str, *extra: str) -> Child:
+        log = self.out / "logs" / f"{name}.log"
+        cmd = [sys.executable, "-m", module, "--config", str(self.out / "config.toml"),
+               "--connect", endpoint, "--run-id", self.run_id, *extra]
+        if self.zenoh_config:
+            cmd += ["--zenoh-config", str(self.zenoh_config)]
+        with open(log, "wb") as f:
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+        child = Child(role, name, proc, log)
+        self.children.append(child)
+        return child
+
+    def poll(self) -> None:
+        for c in self.children:
+            if c.returncode is None:
+                c.returncode = c.proc.poll()
+                if c.returncode is not None:
+                    c.ended_at = time.monotonic()
+
+    def running(self, role: str | None = None) -> list[Child]:
+        return [c for c in self.children if c.returncode is None and role in (None, c.role)]
+
+    def stop(self) -> None:
+        """SIGTERM every process group still there, SIGKILL what is left after a grace period."""
+        for sig, wait in ((signal.SIGTERM, STOP_GRACE_S), (signal.SIGKILL, STOP_GRACE_S)):
+            alive = [c for c in self.children if c.proc.poll() is None]
+            for c in alive:
+                try:
+                    os.killpg(c.proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+            end = time.monotonic() + wait
+            for c in alive:
+                try:
+                    c.proc.wait(max(0.0, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        for c in self.children:
+            try:  # stragglers of a group whose leader already exited
+                os.killpg(c.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        self.poll()
+
+
+def robot_groups(n: int, per_process: int) -> list[tuple[int, int]]:
+    return [(a, min(a + per_process, n) - 1) for a in range(0, n, per_process)]
+
+
+def run_distributed(config: Config, out: Path, progress: bool | None = None,
+                    zenoh_config: Path | None = None) -> dict[str, Any]:
+    """Run `config` as separate processes on loopback and collect the run directory."""
+    out = Path(out)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "config.toml", config.to_toml())
+    launch = Launch(config, out, zenoh_config=zenoh_config)
+    run = config.run
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    keys = P.Keys(launch.run_id)
+    router = open_session("router", listen=[endpoint], config_file=zenoh_config)
+    latest: dict[str, Any] = {}
+
+    def on_progress(sample) -> None:
+        try:
+            latest.update(P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1])
+        except P.MalformedMessage:
+            pass
+
+    sub = router.declare_subscriber(keys.progress, on_progress)
+    previous_term = None
+    if threading.current_thread() is threading.main_thread():
+        previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    bar = Progress(run.steps, "distributed", progress)
+    start = time.perf_counter()
+    failure: str | None = None
+    try:
+        launch.spawn("recorder", "recorder", "analysis.recorder", endpoint, "--out", str(out))
+        if run.broker_in == "separate":
+            launch.spawn("broker", "broker", "comms", endpoint)
+        for a, b in robot_groups(run.robots, run.robots_per_process):
+            launch.spawn("robot", f"robots-{a}-{b}", "robot", endpoint, "--ids", f"{a}-{b}")
+        world_module = "world" if run.broker_in == "separate" else "swarmevo.host_world"
+        launch.spawn("world", "world", world_module, endpoint)
+        failure = _supervise(launch, bar, latest)
+    except KeyboardInterrupt:
+        failure = "interrupted"
+        raise
+    finally:
+        bar.close()
+        launch.stop()
+        sub.undeclare()
+        router.close()
+        if previous_term is not None:
+            signal.signal(signal.SIGTERM, previous_term)
+        _finish_summary(launch, failure, time.perf_counter() - start)
+    if failure:
+        raise RunFailed(f"distributed run failed: {failure} (logs in {out / 'logs'})")
+    return _read_summary(out)
+
+
+def _raise_interrupt(*_: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
+    """Wait for the world and the recorder to finish; the reason the run failed, or None."""
+    recorder_deadline: float | None = None
+    while True:
+        launch.poll()
+        for c in launch.children:
+            if c.returncode not in (None, 0) and c.role in ("world", "broker", "recorder"):
+                return f"{c.name} exited with status {c.returncode}"
+        world = [c for c in launch.children if c.role == "world"][0]
+        if world.returncode == 0:
+            if recorder_deadline is None:
+                recorder_deadline = time.monotonic() + RECORDER_GRACE_S
+            if not launch.running("recorder"):
+                return None
+            if time.monotonic() > recorder_deadline:
+                return "the recorder did not finish"
+        if latest:
+            bar.update(int(latest.get("tick", 0)), f"robots alive {latest.get('alive', '?')}")
+        time.sleep(0.1)
+
+
+def _finish_summary(launch: Launch, failure: str | None, wall: float) -> None:
+    """Add the launcher's view to summary.json; a failed run gets failure.json instead, so a
+    run directory with summary.json is always a finished run."""
+    path = launch.out / "summary.json"
+    summary = _read_summary(launch.out) or {"mode": "distributed", "records_complete": False}
+    roles: dict[str, int] = {}
+    for c in launch.children:
+        roles[c.role] = roles.get(c.role, 0) + 1
+    summary["processes"] = roles
+    summary["broker_in"] = launch.config.run.broker_in
+    summary["robots_per_process"] = launch.config.run.robots_per_process
+    summary["launcher_wall_s"] = wall
+    summary["exit_codes"] = {c.name: c.returncode for c in launch.children
+                             if c.returncode not in (0, None)}
+    if failure is None and not summary.get("records_complete"):
+        failure = "the records are incomplete"
+    summary["ok"] = failure is None
+    if failure:
+        summary["failure"] = failure
+        write_json_atomic(launch.out / "failure.json", summary)
+        path.unlink(missing_ok=True)
+    else:
+        write_json_atomic(path, summary)
+
+
+def _read_summary(out: Path) -> dict[str, Any]:
+    import json
+
+    try:
+        return json.loads((out / "summary.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
