@@ -26,11 +26,12 @@ def genome_length(task: str) -> int:
 
 
 class BrokerNode:
-    tags = ("broadcast", "state", "end", "alive-world")
+    tags = ("state", "end", "alive-world")
 
     def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox) -> None:
         run = doc["run"]
         self.session, self.keys = session, keys
+        self.lock = mailbox.lock
         self.n = int(run["robots"])
         self.steps = int(run["steps"])
         self.lockstep = run.get("clock", "lockstep") == "lockstep"
@@ -38,7 +39,7 @@ class BrokerNode:
         self.genes = genome_length(run["task"])
         self.core = Broker(CommsConfig(**doc["comms"]), self.n, self.genes,
                            streams.broker_rng(int(run["seed"])))
-        self.pending: dict[int, dict[int, P.Broadcast]] = {}
+        self.pending: dict[int, dict[int, bytes]] = {}
         self.poses: dict[int, np.ndarray] = {}
         self.flags: dict[int, np.ndarray] = {}
         self.next_tick = 0
@@ -50,16 +51,20 @@ class BrokerNode:
         self._waiting_since: float | None = None
         self.inbox_pubs: dict[int, zenoh.Publisher] = {}
         self.stats_pub = publisher(session, keys.stats("broker", "broker"))
-        self.subs = [mailbox.subscribe(session, keys.broadcast("*"), "broadcast"),
-                     mailbox.subscribe(session, keys.state, "state"),
+        self._dtype = P.broadcast_dtype(self.genes)
+        self._generation = np.zeros(self.n, dtype=np.int64)
+        self._fitness = np.zeros(self.n)
+        self._genomes = np.zeros((self.n, self.genes))
+        self.subs = [mailbox.subscribe_payload(session, keys.broadcast(i),
+                                               lambda p, i=i: self._on_broadcast(i, p))
+                     for i in range(self.n)]
+        self.subs += [mailbox.subscribe(session, keys.state, "state"),
                      mailbox.subscribe(session, keys.end, "end"),
                      mailbox.watch(session, keys.alive("world"), "alive-world")]
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
-            if tag == "broadcast":
-                self._on_broadcast(key, payload)
-            elif tag == "state":
+            if tag == "state":
                 self._on_state(P.State.decode(payload))
             elif tag == "end":
                 P.decode_json(payload, P.Kind.END)
@@ -68,23 +73,38 @@ class BrokerNode:
                 self.world_gone = True
         except P.MalformedMessage:
             self.malformed += 1
+        self.lock.notify_all()
 
-    def _on_broadcast(self, key: str, payload: bytes) -> None:
-        rid = self.keys.robot_id(key)
-        b = P.Broadcast.decode(payload)
+    def _on_broadcast(self, rid: int, payload: bytes) -> None:
+        """Kept raw until its tick is routed; decoded then, all senders at once."""
         self.received["broadcast"] += 1
-        if b.sender != rid or rid >= self.n:
-            self.foreign += 1
-            return
-        if b.genome.size != self.genes or not np.all(np.isfinite(b.genome)) \
-                or not np.isfinite(b.fitness):
-            self.malformed += 1
-            return
-        if self.lockstep and b.tick < self.next_tick:
-            return
-        self.pending.setdefault(b.tick if self.lockstep else 0, {})[b.sender] = b
+        tick = P.peek_tick(payload)
         if self.lockstep:
+            if tick < self.next_tick:
+                return
+            self.pending.setdefault(tick, {})[rid] = payload
             self._route_ready()
+        else:
+            self.pending.setdefault(0, {})[rid] = payload
+
+    def _decode_broadcasts(self, got: dict[int, bytes], wanted: np.ndarray) -> np.ndarray:
+        """Fill generation/fitness/genomes rows of valid broadcasts; returns who broadcast."""
+        senders = [i for i in np.flatnonzero(wanted) if i in got]
+        rec, index = P.decode_many([got[i] for i in senders], self._dtype, P.Kind.BROADCAST,
+                                   self.genes)
+        ids = np.asarray(senders, dtype=np.int64)[index]
+        ok = rec["sender"] == ids
+        self.foreign += int((~ok).sum())
+        finite = np.isfinite(rec["fitness"]) & np.isfinite(rec["genome"]).all(axis=1)
+        self.malformed += len(senders) - len(index) + int((ok & ~finite).sum())
+        ok &= finite
+        ids = ids[ok]
+        self._generation[ids] = rec["generation"][ok]
+        self._fitness[ids] = rec["fitness"][ok]
+        self._genomes[ids] = rec["genome"][ok]
+        broadcasting = np.zeros(self.n, dtype=bool)
+        broadcasting[ids] = True
+        return broadcasting
 
     def _on_state(self, s: P.State) -> None:
         if s.flags.size != self.n:
@@ -118,10 +138,10 @@ class BrokerNode:
                 if now - self._waiting_since < self.deadline_s:
                     return
                 self.missing += len(missing)
-                broadcasting[missing] = False
             self._waiting_since = None
+            broadcasting = self._decode_broadcasts(got, broadcasting)
             listening = counted & ((f & P.LISTENING) != 0)
-            self._route(t, broadcasting, got, self.poses[t], listening, every_listener=True)
+            self._route(t, broadcasting, self.poses[t], listening, every_listener=True)
             self.pending.pop(t, None)
             self.poses.pop(t, None)
             self.flags.pop(t, None)
@@ -129,22 +149,16 @@ class BrokerNode:
 
     def _route_realtime(self, s: P.State) -> None:
         got = self.pending.pop(0, {})
-        broadcasting = np.zeros(self.n, dtype=bool)
-        broadcasting[list(got)] = True
+        broadcasting = self._decode_broadcasts(got, np.ones(self.n, dtype=bool))
         listening = (s.flags & P.LISTENING) != 0
-        self._route(s.tick, broadcasting, got, s.poses[:, :2], listening, every_listener=False)
+        self._route(s.tick, broadcasting, s.poses[:, :2], listening, every_listener=False)
         self.poses.pop(s.tick, None)
         self.flags.clear()
 
-    def _route(self, t: int, broadcasting: np.ndarray, got: dict[int, P.Broadcast],
-               positions: np.ndarray, listening: np.ndarray, every_listener: bool) -> None:
-        generation = np.zeros(self.n, dtype=np.int64)
-        fitness = np.zeros(self.n)
-        genomes = np.zeros((self.n, self.genes))
-        for i, b in got.items():
-            if broadcasting[i]:
-                generation[i], fitness[i], genomes[i] = b.generation, b.fitness, b.genome
-        d = self.core.route(t, broadcasting, generation, fitness, genomes, positions, listening)
+    def _route(self, t: int, broadcasting: np.ndarray, positions: np.ndarray,
+               listening: np.ndarray, every_listener: bool) -> None:
+        d = self.core.route(t, broadcasting, self._generation, self._fitness, self._genomes,
+                            positions, listening)
         receivers = np.flatnonzero(listening) if every_listener else np.unique(d.receivers)
         for r in receivers:
             rows = d.receivers == r
@@ -158,6 +172,9 @@ class BrokerNode:
         if pub is None:
             pub = self.inbox_pubs[r] = publisher(self.session, self.keys.inbox(r))
         return pub
+
+    def caught_up(self, ticks: int) -> bool:
+        return not self.lockstep or self.next_tick >= ticks
 
     @property
     def done(self) -> bool:
@@ -180,24 +197,23 @@ def main(argv: list[str] | None = None) -> int:
     keys = P.Keys(args.run_id)
     session = open_session("client", args.connect, config_file=args.zenoh_config)
     try:
-        mailbox = Mailbox()
-        node = BrokerNode(session, keys, doc, mailbox)
-        token = session.liveliness().declare_token(keys.alive("broker"))
-        end_wait: float | None = None
-        while not node.done:
-            item = mailbox.get(0.05)
-            if item is None:
-                node.poll()
-            else:
-                node.handle(*item)
-            if node.ended and end_wait is None:
-                end_wait = time.monotonic() + 10.0
-            if end_wait is not None and time.monotonic() > end_wait:
-                print("broker: the last ticks never completed", file=sys.stderr)
-                break
-        if not node.world_gone:
-            node.finish()
-            time.sleep(0.1)
+        mailbox = Mailbox(direct=True)
+        with mailbox.lock:
+            node = BrokerNode(session, keys, doc, mailbox)
+            mailbox.dispatch = lambda item: node.handle(*item)
+            token = session.liveliness().declare_token(keys.alive("broker"))
+            end_wait: float | None = None
+            while not node.done:
+                if not mailbox.lock.wait(0.05):
+                    node.poll()
+                if node.ended and end_wait is None:
+                    end_wait = time.monotonic() + 10.0
+                if end_wait is not None and time.monotonic() > end_wait:
+                    print("broker: the last ticks never completed", file=sys.stderr)
+                    break
+            if not node.world_gone:
+                node.finish()
+        time.sleep(0.1)
         token.undeclare()
         return 0
     finally:

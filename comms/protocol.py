@@ -6,6 +6,7 @@ length does not match its count is rejected with MalformedMessage (receivers cou
 Bulk fields are float64, so readings and commands cross the wire exactly.
 """
 
+import functools
 import json
 import struct
 from dataclasses import dataclass
@@ -102,7 +103,7 @@ class Keys:
         if not key.startswith(prefix):
             raise MalformedMessage(f"key {key} is not a robot key of this run")
         chunk = key[len(prefix):].split("/", 1)[0]
-        if not chunk.isdigit():
+        if not (chunk.isascii() and chunk.isdigit()):
             raise MalformedMessage(f"key {key} has no robot id")
         return int(chunk)
 
@@ -125,6 +126,7 @@ def _dtype(fields: list[tuple]) -> np.dtype:
                      *fields])
 
 
+@functools.lru_cache(maxsize=16)
 def sense_dtype(n: int) -> np.dtype:
     return _dtype([("robot", "<u4"), ("flags", "<u4"), ("collected", "<u4"), ("pad", "<u4"),
                    ("sensors", "<f8", (n,)), ("odometry", "<f8", (2,))])
@@ -200,6 +202,18 @@ class Act:
 
 
 GENOME_HEAD = struct.Struct("<IId")  # sender, generation, fitness
+BROADCAST_HEAD = struct.Struct("<BBHIIId")
+
+
+def encode_broadcast(tick: int, sender: int, generation: int, fitness: float,
+                     genome: np.ndarray) -> bytes:
+    g = np.ascontiguousarray(genome, dtype="<f8")
+    return BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, g.size, tick, sender, generation,
+                               fitness) + g.tobytes()
+
+
+def encode_act(tick: int, robot: int, flags: int, v_t: float, v_r: float) -> bytes:
+    return ACT.pack(VERSION, Kind.ACT, 0, tick, robot, flags, v_t, v_r)
 
 
 @dataclass(frozen=True)
@@ -213,9 +227,8 @@ class Broadcast:
     genome: np.ndarray
 
     def encode(self) -> bytes:
-        g = np.ascontiguousarray(self.genome, dtype="<f8")
-        return (HEADER.pack(VERSION, Kind.BROADCAST, g.size, self.tick)
-                + GENOME_HEAD.pack(self.sender, self.generation, self.fitness) + g.tobytes())
+        return encode_broadcast(self.tick, self.sender, self.generation, self.fitness,
+                                self.genome)
 
     @staticmethod
     def decode(payload: bytes) -> "Broadcast":
@@ -229,6 +242,15 @@ class Broadcast:
 
 
 INBOX_HEAD = struct.Struct("<II")  # receiver, genes per genome
+
+
+MAX_GENES = 65535
+
+
+@functools.lru_cache(maxsize=16)
+def inbox_dtype(genes: int) -> np.dtype:
+    return np.dtype([("sender", "<u4"), ("generation", "<u4"), ("fitness", "<f8"),
+                     ("genome", "<f8", (genes,))])
 
 
 @dataclass(frozen=True)
@@ -247,8 +269,7 @@ class Inbox:
 
     def encode(self) -> bytes:
         d, g = self.genomes.shape
-        rows = np.zeros(d, np.dtype([("sender", "<u4"), ("generation", "<u4"),
-                                     ("fitness", "<f8"), ("genome", "<f8", (g,))]))
+        rows = np.zeros(d, inbox_dtype(g))
         rows["sender"] = self.senders
         rows["generation"] = self.generations
         rows["fitness"] = self.fitness
@@ -262,11 +283,10 @@ class Inbox:
         if len(payload) < HEADER.size + INBOX_HEAD.size:
             raise MalformedMessage("INBOX: truncated")
         receiver, g = INBOX_HEAD.unpack_from(payload, HEADER.size)
-        dt = np.dtype([("sender", "<u4"), ("generation", "<u4"), ("fitness", "<f8"),
-                       ("genome", "<f8", (g,))])
-        size = HEADER.size + INBOX_HEAD.size + count * dt.itemsize
-        if len(payload) != size:
+        size = HEADER.size + INBOX_HEAD.size + count * (16 + 8 * g)
+        if len(payload) != size or g > MAX_GENES:
             raise MalformedMessage(f"INBOX: {len(payload)} bytes, expected {size}")
+        dt = inbox_dtype(g)
         rows = np.frombuffer(payload, dt, count, HEADER.size + INBOX_HEAD.size)
         return Inbox(tick, receiver, rows["sender"].astype(np.int64),
                      rows["generation"].astype(np.int64), rows["fitness"].copy(),
@@ -345,6 +365,34 @@ class State:
         return State(tick, flags, poses, food)
 
 
+ACT_DTYPE = _dtype([("robot", "<u4"), ("flags", "<u4"), ("v_t", "<f8"), ("v_r", "<f8")])
+
+
+@functools.lru_cache(maxsize=16)
+def broadcast_dtype(genes: int) -> np.dtype:
+    return _dtype([("sender", "<u4"), ("generation", "<u4"), ("fitness", "<f8"),
+                   ("genome", "<f8", (genes,))])
+
+
+def decode_many(payloads: list[bytes], dtype: np.dtype, kind: Kind,
+                count: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Decode same-layout payloads at once: (records of the valid ones, index of each valid one
+    in `payloads`). A payload of the wrong length, version, kind or count is left out."""
+    size = dtype.itemsize
+    keep = [i for i, p in enumerate(payloads) if len(p) == size]
+    rec = np.frombuffer(b"".join(payloads[i] for i in keep), dtype)
+    ok = (rec["version"] == VERSION) & (rec["kind"] == kind) & (rec["count"] == count)
+    index = np.asarray(keep, dtype=np.int64)
+    if not ok.all():
+        rec, index = rec[ok], index[ok]
+    return rec, index
+
+
+def peek_tick(payload: bytes) -> int:
+    """The tick of any payload (no validation beyond the length; -1 if too short)."""
+    return HEADER.unpack_from(payload)[3] if len(payload) >= HEADER.size else -1
+
+
 def encode_json(kind: Kind, tick: int, body: dict[str, Any]) -> bytes:
     """END, STATS and PROGRESS: the header then a UTF-8 JSON object (not on the hot path)."""
     return HEADER.pack(VERSION, kind, 0, tick) + json.dumps(body).encode()
@@ -354,7 +402,7 @@ def decode_json(payload: bytes, kind: Kind) -> tuple[int, dict[str, Any]]:
     _, tick = _header(payload, kind)
     try:
         body = json.loads(payload[HEADER.size:].decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
         raise MalformedMessage(f"{kind.name}: bad JSON: {e}") from None
     if not isinstance(body, dict):
         raise MalformedMessage(f"{kind.name}: JSON body is not an object")

@@ -7,6 +7,7 @@ passes a zenoh config file of their own (which then decides endpoints, scouting,
 import json
 import queue
 import socket
+import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -44,19 +45,48 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 class Mailbox:
-    """One queue for every subscription of a process: callbacks only enqueue (tag, key, bytes);
-    the main thread takes messages in order and does all the work."""
+    """Where a process's subscriptions deliver: (tag, key, payload bytes, sample kind).
 
-    def __init__(self) -> None:
+    Queued (default): callbacks only enqueue; the main thread takes messages with get().
+    Direct: callbacks call `dispatch` at once, in zenoh's thread, under `lock` (a Condition the
+    main thread waits on); this saves a thread wake-up per message, which is what limits a
+    swarm of processes on few cores. Build the node while holding `lock`, then set `dispatch`.
+    """
+
+    def __init__(self, direct: bool = False) -> None:
         self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.direct = direct
+        self.dispatch: Callable[[tuple], None] = lambda item: None
+        self.lock = threading.Condition(threading.RLock())
 
     def handler(self, tag: str) -> Callable[[zenoh.Sample], None]:
-        put = self._q.put
+        if not self.direct:
+            put = self._q.put
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            put((tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind))
+            def on_sample(sample: zenoh.Sample) -> None:
+                put((tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind))
 
-        return on_sample
+            return on_sample
+        lock = self.lock
+
+        def on_direct(sample: zenoh.Sample) -> None:
+            item = (tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind)
+            with lock:
+                self.dispatch(item)
+
+        return on_direct
+
+    def subscribe_payload(self, session: zenoh.Session, key: str,
+                          fn: Callable[[bytes], None]) -> zenoh.Subscriber:
+        """Direct mode's fast path: fn(payload) under the lock, for a key bound to one id."""
+        lock = self.lock
+
+        def on_payload(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            with lock:
+                fn(payload)
+
+        return session.declare_subscriber(key, on_payload)
 
     def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
         return session.declare_subscriber(key, self.handler(tag))

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from robot.jit import ENABLED as JIT
 from robot.jit import jit
 
 N_OUTPUTS = 2
@@ -51,3 +52,34 @@ def act(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: 
             actions[i, o] = math.tanh(z)
         previous[i, 0] = actions[i, 0]
         previous[i, 1] = actions[i, 1]
+
+
+def _act_lists(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: np.ndarray,
+               actions: np.ndarray) -> None:
+    """`act` for the uncompiled path: the same operations in the same order on Python floats
+    (numpy scalars are ~10x slower), so the results are bit-identical."""
+    k, n_s = sensors.shape
+    n_in = n_s + 3
+    for i in range(k):
+        if not active[i]:
+            actions[i] = 0.0
+            continue
+        g = genomes[i].tolist()
+        x = sensors[i].tolist()
+        p0, p1 = previous[i].tolist()
+        out = [0.0, 0.0]
+        for o in range(2):
+            base = o * n_in
+            z = 0.0
+            for j in range(n_s):
+                z += g[base + j] * x[j]
+            z += g[base + n_s]
+            z += g[base + n_s + 1] * p0
+            z += g[base + n_s + 2] * p1
+            out[o] = math.tanh(z)
+        actions[i] = out
+        previous[i] = out
+
+
+if not JIT:
+    act = _act_lists  # noqa: F811

@@ -48,7 +48,7 @@ class RobotNode:
                                 RobotConfig(**doc["robot"]),
                                 [streams.robot_rng(seed, i) for i in ids], n)
         self.local = {r: i for i, r in enumerate(ids)}
-        self.senses: dict[int, dict[int, P.Sense]] = {}
+        self.senses: dict[int, list[bytes]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
         self.malformed = self.foreign = 0
         self.sent = {"act": 0, "broadcast": 0, "telemetry": 0}
@@ -59,9 +59,12 @@ class RobotNode:
         self.broadcast_pubs = [publisher(session, keys.broadcast(r)) for r in ids]
         self.telemetry_pubs = [publisher(session, keys.telemetry(r)) for r in ids]
         self.stats_pub = publisher(session, keys.stats("robots", f"{ids[0]}-{ids[-1]}"))
-        self.subs = [s for r in ids for s in (
-            mailbox.subscribe(session, keys.sense(r), "sense"),
-            mailbox.subscribe(session, keys.inbox(r), "inbox"))]
+        self._ids_array = np.asarray(ids, dtype=np.int64)
+        self._sense_dtype = P.sense_dtype(self.batch.n_sensors)
+        self._missing: dict[int, int] = {}
+        self.subs = [s for i, r in enumerate(ids) for s in (
+            mailbox.subscribe_payload(session, keys.sense(r), lambda p, i=i: self._on_sense(i, p)),
+            mailbox.subscribe_payload(session, keys.inbox(r), lambda p, i=i: self._on_inbox(i, p)))]
         self.subs += [mailbox.subscribe(session, keys.end, "end"),
                       mailbox.watch(session, keys.alive("world"), "alive-world")]
         # Declared after the subscribers, so whoever sees a token can already reach the robot.
@@ -71,34 +74,39 @@ class RobotNode:
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
-            if tag == "sense":
-                self._on_sense(key, P.Sense.decode(payload))
-            elif tag == "inbox":
-                self._on_inbox(key, P.Inbox.decode(payload))
-            elif tag == "end":
+            if tag == "end":
                 P.decode_json(payload, P.Kind.END)
                 self.ended = True
+                self.mailbox.lock.notify_all()
             elif tag == "alive-world" and not is_put(kind):
                 self.world_gone = True
+                self.mailbox.lock.notify_all()
         except P.MalformedMessage:
             self.malformed += 1
 
-    def _on_sense(self, key: str, s: P.Sense) -> None:
+    def _on_sense(self, i: int, payload: bytes) -> None:
+        """Kept raw until every hosted robot's SENSE for the tick is in; decoded together."""
         self.received["sense"] += 1
-        if s.robot != self.keys.robot_id(key) or s.robot not in self.local:
-            self.foreign += 1
+        tick = P.peek_tick(payload)
+        if tick <= self.last_tick:
             return
-        if s.sensors.size != self.batch.n_sensors or not np.all(np.isfinite(s.sensors)) \
-                or not np.all(np.isfinite(s.odometry)):
+        slots = self.senses.get(tick)
+        if slots is None:
+            slots = self.senses[tick] = [b""] * len(self.ids)
+            self._missing[tick] = len(self.ids)
+        if not slots[i]:
+            self._missing[tick] -= 1
+        slots[i] = payload
+        self._step_ready()
+
+    def _on_inbox(self, i: int, payload: bytes) -> None:
+        self.received["inbox"] += 1
+        try:
+            m = P.Inbox.decode(payload)
+        except P.MalformedMessage:
             self.malformed += 1
             return
-        if s.tick > self.last_tick:
-            self.senses.setdefault(s.tick, {})[s.robot] = s
-            self._step_ready()
-
-    def _on_inbox(self, key: str, m: P.Inbox) -> None:
-        self.received["inbox"] += 1
-        if m.receiver != self.keys.robot_id(key) or m.receiver not in self.local:
+        if m.receiver != self.ids[i]:
             self.foreign += 1
             return
         if self.lockstep:
@@ -108,23 +116,35 @@ class RobotNode:
         else:
             self._receive([m])
 
+    def _decode_senses(self, t: int) -> np.ndarray | None:
+        rec, index = P.decode_many(self.senses[t], self._sense_dtype, P.Kind.SENSE,
+                                   self.batch.n_sensors)
+        ok = index.size == len(self.ids) and bool(np.all(rec["robot"] == self._ids_array)) \
+            and bool(np.isfinite(rec["sensors"]).all() and np.isfinite(rec["odometry"]).all())
+        if not ok:
+            self.malformed += 1
+            return None
+        return rec
+
     def _step_ready(self) -> None:
         while self.senses:
-            complete = [t for t, got in self.senses.items() if len(got) == len(self.ids)]
+            complete = [t for t, m in self._missing.items() if m == 0]
             if not complete:
                 return
-            t = max(complete) if not self.lockstep else min(complete)
-            got = self.senses[t]
-            if self.lockstep:
+            t = min(complete) if self.lockstep else max(complete)
+            rec = self._decode_senses(t)
+            if rec is not None and self.lockstep:
                 inbox = self.inboxes.get(t - 1, {})
-                need = [r for r in self.ids if got[r].flags & NEED_INBOX == NEED_INBOX]
-                if any(r not in inbox for r in need):
+                need = self._ids_array[(rec["flags"] & NEED_INBOX) == NEED_INBOX]
+                if any(int(r) not in inbox for r in need):
                     return
                 self._receive([inbox[r] for r in self.ids if r in inbox])
                 self.inboxes.pop(t - 1, None)
             for old in [k for k in self.senses if k <= t]:
                 del self.senses[old]
-            self._step(t, [got[r] for r in self.ids])
+                del self._missing[old]
+            if rec is not None:
+                self._step(t, rec)
 
     def _receive(self, inboxes: list[P.Inbox]) -> None:
         inboxes = [m for m in inboxes if m.senders.size]
@@ -137,32 +157,29 @@ class RobotNode:
             np.concatenate([m.fitness for m in inboxes]),
             np.concatenate([m.genomes for m in inboxes]))
 
-    def _step(self, t: int, senses: list[P.Sense]) -> None:
+    def _step(self, t: int, rec: np.ndarray) -> None:
         b = self.batch
-        sensors = np.array([s.sensors for s in senses])
-        odometry = np.array([s.odometry for s in senses])
-        collected = np.array([s.collected for s in senses], dtype=np.int64)
-        finished = b.step(t, sensors, odometry, collected)
+        finished = b.step(t, rec["sensors"].copy(), rec["odometry"].copy(),
+                          rec["collected"].astype(np.int64))
         self.last_tick = t
         done = set()
-        for rec in finished:
-            i = self.local[rec.robot]
-            self.telemetry_pubs[i].put(P.Telemetry(*rec).encode())
+        for r in finished:
+            i = self.local[r.robot]
+            self.telemetry_pubs[i].put(P.Telemetry(*r).encode())
             done.add(i)
         self.sent["telemetry"] += len(finished)
+        actions = b.actions.tolist()
         for i, r in enumerate(self.ids):
-            flags = 0
             if b.evaluating[i]:
-                self.broadcast_pubs[i].put(P.Broadcast(
-                    t, r, int(b.generation[i]), float(b.fitness[i]), b.genomes[i]).encode())
+                self.broadcast_pubs[i].put(P.encode_broadcast(
+                    t, r, int(b.generation[i]), float(b.fitness[i]), b.genomes[i]))
                 self.sent["broadcast"] += 1
-                flags |= P.BROADCAST_SENT
+                flags = P.BROADCAST_SENT
             else:
-                flags |= P.LISTENING
+                flags = P.LISTENING
             if i in done:
                 flags |= P.GENERATION_DONE
-            self.act_pubs[i].put(P.Act(t, r, flags, float(b.actions[i, 0]),
-                                       float(b.actions[i, 1])).encode())
+            self.act_pubs[i].put(P.encode_act(t, r, flags, actions[i][0], actions[i][1]))
         self.sent["act"] += len(self.ids)
 
     def stats(self) -> dict:
@@ -185,15 +202,16 @@ def main(argv: list[str] | None = None) -> int:
     keys = P.Keys(args.run_id)
     session = open_session("client", args.connect, config_file=args.zenoh_config)
     try:
-        mailbox = Mailbox()
-        node = RobotNode(session, keys, doc, mailbox, ids)
-        while not (node.ended or node.world_gone):
-            item = mailbox.get(0.5)
-            if item is not None:
-                node.handle(*item)
-        if node.ended:
-            node.stats_pub.put(P.encode_json(P.Kind.STATS, node.last_tick, node.stats()))
-            time.sleep(0.05)
+        mailbox = Mailbox(direct=True)
+        with mailbox.lock:
+            node = RobotNode(session, keys, doc, mailbox, ids)
+            mailbox.dispatch = lambda item: node.handle(*item)
+            while not (node.ended or node.world_gone):
+                mailbox.lock.wait(0.5)
+            if node.ended:
+                node.stats_pub.put(P.encode_json(P.Kind.STATS, max(0, node.last_tick),
+                                                 node.stats()))
+        time.sleep(0.05)
         return 0
     except ValueError as e:
         print(f"robot: {e}", file=sys.stderr)

@@ -19,6 +19,7 @@ from world.config import WorldConfig
 MODES = ("inline", "distributed")
 CLOCKS = ("lockstep", "realtime")
 BROKER_HOSTS = ("world", "separate")
+ROUTER_HOSTS = ("world", "launcher")
 
 
 class ConfigError(ValueError):
@@ -30,7 +31,7 @@ class RunConfig:
     """What to run: mode, task, selection method, swarm size, length and seed; and, for the
     distributed mode, the clock, the lockstep deadline, robots per process and the broker's host."""
 
-    mode: str = field(default="inline", metadata={"choices": MODES})
+    mode: str = field(default="distributed", metadata={"choices": MODES})
     task: str = field(default="foraging", metadata={"choices": TASKS})
     selection: str = field(default="best", metadata={"choices": SELECTIONS})
     robots: int = field(default=50, metadata={"min": 1, "max": 100_000})
@@ -41,6 +42,7 @@ class RunConfig:
     deadline_s: float = field(default=2.0, metadata={"min": 0.001, "max": 3600.0})
     robots_per_process: int = field(default=1, metadata={"min": 1, "max": 100_000})
     broker_in: str = field(default="world", metadata={"choices": BROKER_HOSTS})
+    router_in: str = field(default="world", metadata={"choices": ROUTER_HOSTS})
     start_timeout_s: float = field(default=120.0, metadata={"min": 1.0, "max": 3600.0})
 
 

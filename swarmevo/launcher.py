@@ -4,6 +4,7 @@ and stops them all on completion, Ctrl-C, SIGTERM or a failed component."""
 
 import os
 import secrets
+import socket
 import signal
 import subprocess
 import sys
@@ -50,7 +51,7 @@ class Launch:
     def spawn(self, role: str, name: str, module: str, endpoint: str, *extra: str) -> Child:
         log = self.out / "logs" / f"{name}.log"
         cmd = [sys.executable, "-m", module, "--config", str(self.out / "config.toml"),
-               "--connect", endpoint, "--run-id", self.run_id, *extra]
+               "--run-id", self.run_id, *(["--connect", endpoint] if endpoint else []), *extra]
         if self.zenoh_config:
             cmd += ["--zenoh-config", str(self.zenoh_config)]
         with open(log, "wb") as f:
@@ -107,7 +108,6 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     run = config.run
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = P.Keys(launch.run_id)
-    router = open_session("router", listen=[endpoint], config_file=zenoh_config)
     latest: dict[str, Any] = {}
 
     def on_progress(sample) -> None:
@@ -116,21 +116,29 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
         except P.MalformedMessage:
             pass
 
-    sub = router.declare_subscriber(keys.progress, on_progress)
     previous_term = None
     if threading.current_thread() is threading.main_thread():
         previous_term = signal.signal(signal.SIGTERM, _raise_interrupt)
     bar = Progress(run.steps, "distributed", progress)
     start = time.perf_counter()
     failure: str | None = None
+    session = None
+    world_module = "world" if run.broker_in == "separate" else "swarmevo.host_world"
     try:
+        if run.router_in == "world":
+            world = launch.spawn("world", "world", world_module, "", "--listen", endpoint)
+            _wait_listening(endpoint, world)
+            session = open_session("client", [endpoint], config_file=zenoh_config)
+        else:
+            session = open_session("router", listen=[endpoint], config_file=zenoh_config)
+        session.declare_subscriber(keys.progress, on_progress)
         launch.spawn("recorder", "recorder", "analysis.recorder", endpoint, "--out", str(out))
         if run.broker_in == "separate":
             launch.spawn("broker", "broker", "comms", endpoint)
         for a, b in robot_groups(run.robots, run.robots_per_process):
             launch.spawn("robot", f"robots-{a}-{b}", "robot", endpoint, "--ids", f"{a}-{b}")
-        world_module = "world" if run.broker_in == "separate" else "swarmevo.host_world"
-        launch.spawn("world", "world", world_module, endpoint)
+        if run.router_in != "world":
+            launch.spawn("world", "world", world_module, endpoint)
         failure = _supervise(launch, bar, latest)
     except KeyboardInterrupt:
         failure = "interrupted"
@@ -138,14 +146,29 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     finally:
         bar.close()
         launch.stop()
-        sub.undeclare()
-        router.close()
+        if session is not None:
+            session.close()
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
         _finish_summary(launch, failure, time.perf_counter() - start)
     if failure:
         raise RunFailed(f"distributed run failed: {failure} (logs in {out / 'logs'})")
     return _read_summary(out)
+
+
+def _wait_listening(endpoint: str, world: Child, timeout: float = 60.0) -> None:
+    """Until the world's router accepts TCP connections (or the world dies)."""
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if world.proc.poll() is not None:
+            raise RunFailed(f"the world exited with status {world.proc.returncode} at start-up")
+        try:
+            with socket.create_connection((host, int(port)), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise RunFailed(f"the world's router did not listen on {endpoint} within {timeout} s")
 
 
 def _raise_interrupt(*_: Any) -> None:

@@ -7,6 +7,8 @@ once), then step. Realtime: tick at tick_hz with the latest command held from ea
 Guests (the broker, when hosted here) get every message that is not the world's.
 """
 
+import math
+import struct
 import sys
 import time
 from typing import Any, Protocol
@@ -29,6 +31,8 @@ class Guest(Protocol):
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None: ...
 
     def poll(self) -> None: ...
+
+    def caught_up(self, ticks: int) -> bool: ...
 
 
 class WorldNode:
@@ -54,6 +58,9 @@ class WorldNode:
         self.late = self.stale = self.malformed = self.foreign = 0
         self.sent: dict[str, int] = {"sense": 0, "state": 0}
         self.received: dict[str, int] = {"act": 0}
+        self.lock = mailbox.lock
+        self._pending = 0
+        self._sensed = np.zeros(self.n, dtype=bool)
         self._actions = np.zeros((self.n, 2))
         self._act_tick = np.full(self.n, -1, dtype=np.int64)
         self._act_flags = np.zeros(self.n, dtype=np.uint8)
@@ -63,8 +70,10 @@ class WorldNode:
         self.end_pub = publisher(session, keys.end)
         self.progress_pub = publisher(session, keys.progress)
         self.stats_pub = publisher(session, keys.stats("world", "world"))
-        self.subs = [mailbox.subscribe(session, keys.act("*"), "act"),
-                     mailbox.watch(session, keys.alive("robot", "*"), "alive-robot"),
+        self.subs = [mailbox.subscribe_payload(session, keys.act(i),
+                                               lambda p, i=i: self._on_act(i, p))
+                     for i in range(self.n)]
+        self.subs += [mailbox.watch(session, keys.alive("robot", "*"), "alive-robot"),
                      mailbox.watch(session, keys.alive("recorder"), "alive-other"),
                      mailbox.watch(session, keys.alive("broker"), "alive-other")]
         self.token = session.liveliness().declare_token(keys.alive("world"))
@@ -72,37 +81,39 @@ class WorldNode:
     # -- messages ---------------------------------------------------------------------------
     def dispatch(self, item: tuple) -> None:
         tag, key, payload, kind = item
-        if tag == "act":
-            self._on_act(key, payload)
-        elif tag == "alive-robot":
+        if tag == "alive-robot":
             self._on_robot_alive(key, is_put(kind))
         elif tag == "alive-other":
             name = key.rsplit("/", 1)[-1]
             (self.others.add if is_put(kind) else self.others.discard)(name)
+            self.lock.notify_all()
         elif tag in self.guest_of:
             self.guest_of[tag].handle(tag, key, payload, kind)
 
-    def _on_act(self, key: str, payload: bytes) -> None:
+    def _on_act(self, rid: int, payload: bytes) -> None:
+        """A command from robot rid: checked completely here (it is cheap), stored if current."""
+        self.received["act"] += 1
         try:
-            rid = self.keys.robot_id(key)
-            act = P.Act.decode(payload)
-        except P.MalformedMessage:
+            version, kind, _, tick, robot, flags, vt, vr = P.ACT.unpack(payload)
+        except struct.error:
             self.malformed += 1
             return
-        self.received["act"] += 1
-        if act.robot != rid or rid >= self.n:
+        if version != P.VERSION or kind != P.Kind.ACT or not (math.isfinite(vt) and math.isfinite(vr)):
+            self.malformed += 1
+            return
+        if robot != rid:
             self.foreign += 1
             return
-        if not (np.isfinite(act.v_t) and np.isfinite(act.v_r)):
-            self.malformed += 1
+        if tick <= self._act_tick[rid] or (self.clock == "lockstep" and tick != self.tick):
             return
-        if self.clock == "lockstep" and act.tick != self.tick:
-            return
-        if act.tick < self._act_tick[rid]:
-            return
-        self._act_tick[rid] = act.tick
-        self._actions[rid] = (act.v_t, act.v_r)
-        self._act_flags[rid] = act.flags & (P.LISTENING | P.BROADCAST_SENT | P.GENERATION_DONE)
+        if tick == self.tick and self.alive[rid] and self._sensed[rid]:
+            self._pending -= 1
+            if self._pending <= 0:
+                self.lock.notify_all()
+        self._act_tick[rid] = tick
+        self._actions[rid, 0] = vt
+        self._actions[rid, 1] = vr
+        self._act_flags[rid] = flags & (P.LISTENING | P.BROADCAST_SENT | P.GENERATION_DONE)
 
     def _on_robot_alive(self, key: str, alive: bool) -> None:
         try:
@@ -114,66 +125,75 @@ class WorldNode:
             if self.alive[rid] and not alive:
                 self.lost[rid] = self.tick
             self.alive[rid] = alive
+            self._recount()
+            self.lock.notify_all()
 
-    def pump(self, timeout: float) -> bool:
-        """Handle one message (waiting up to timeout); False if none came."""
-        item = self.mailbox.get(timeout)
-        if item is None:
+    def _recount(self) -> None:
+        self._pending = int((self.alive & self._sensed & (self._act_tick != self.tick)).sum())
+
+    def wait(self, timeout: float) -> None:
+        """Sleep until a callback notifies or timeout (call with the lock held); on a timeout,
+        give the guests a chance to act on their own deadlines."""
+        if not self.lock.wait(timeout):
             for g in self.guests:
                 g.poll()
-            return False
-        self.dispatch(item)
-        return True
 
     # -- the run ----------------------------------------------------------------------------
     def wait_for_start(self) -> None:
         need = {"recorder"} | ({"broker"} if self.needs_broker else set())
         deadline = time.monotonic() + self.start_timeout_s
-        while not (self.alive.all() and need <= self.others):
-            if time.monotonic() > deadline:
-                missing = [str(i) for i in np.flatnonzero(~self.alive)]
-                raise TimeoutError(
-                    f"world: not everyone joined within {self.start_timeout_s} s: robots missing "
-                    f"{','.join(missing) or 'none'}; other nodes missing "
-                    f"{','.join(sorted(need - self.others)) or 'none'}")
-            self.pump(0.05)
+        with self.lock:
+            while not (self.alive.all() and need <= self.others):
+                if time.monotonic() > deadline:
+                    missing = [str(i) for i in np.flatnonzero(~self.alive)]
+                    raise TimeoutError(
+                        f"world: not everyone joined within {self.start_timeout_s} s: robots "
+                        f"missing {','.join(missing) or 'none'}; other nodes missing "
+                        f"{','.join(sorted(need - self.others)) or 'none'}")
+                self.wait(0.05)
 
     def _flags(self, received: np.ndarray) -> np.ndarray:
         f = np.where(received, self._act_flags | P.ACT_RECEIVED, 0).astype(np.uint8)
         return f | np.where(self.alive, P.ALIVE, 0).astype(np.uint8)
 
     def _publish_tick(self, flags: np.ndarray, senses: bool = True) -> None:
-        w = self.world
-        poses = np.column_stack([w.positions, w.angles])
-        self.state_pub.put(P.State(self.tick, flags, poses, w.food).encode())
-        self.sent["state"] += 1
-        if not senses:
-            return
-        live = np.flatnonzero(self.alive)
-        payloads = P.encode_senses(self.tick, live, flags[live], w.collected[live],
-                                   w.sensors[live], w.odometry[live])
+        """Encode under the lock, publish outside it (callbacks keep running meanwhile)."""
+        with self.lock:
+            w = self.world
+            poses = np.column_stack([w.positions, w.angles])
+            state = P.State(self.tick, flags, poses, w.food).encode()
+            live = np.flatnonzero(self.alive) if senses else np.zeros(0, dtype=np.int64)
+            self._sensed[:] = False
+            self._sensed[live] = True
+            payloads = P.encode_senses(self.tick, live, flags[live], w.collected[live],
+                                       w.sensors[live], w.odometry[live])
+            self._recount()
+        self.state_pub.put(state)
         for i, payload in zip(live, payloads, strict=True):
             self.sense_pubs[i].put(payload)
+        self.sent["state"] += 1
         self.sent["sense"] += len(live)
 
     def run(self) -> dict:
         self.wait_for_start()
         start = time.perf_counter()
         last_progress = 0.0
-        flags = self._flags(np.zeros(self.n, dtype=bool))
+        with self.lock:
+            flags = self._flags(np.zeros(self.n, dtype=bool))
         period = 1.0 / self.tick_hz
         next_tick_at = time.perf_counter()
         for t in range(self.steps):
-            self.tick = t
+            with self.lock:
+                self.tick = t
             self._publish_tick(flags)
-            if self.clock == "lockstep":
-                received = self._collect_lockstep(t)
-            else:
-                next_tick_at += period
-                received = self._collect_realtime(t, next_tick_at)
-            flags = self._flags(received)
-            self.world.step(self._actions if self.clock == "realtime"
-                            else np.where(received[:, None], self._actions, 0.0))
+            with self.lock:
+                if self.clock == "lockstep":
+                    received = self._collect_lockstep()
+                else:
+                    next_tick_at += period
+                    received = self._collect_realtime(t, next_tick_at)
+                flags = self._flags(received)
+                self.world.step(np.where((received & self.alive)[:, None], self._actions, 0.0))
             now = time.perf_counter()
             if now - last_progress > PROGRESS_EVERY_S:
                 last_progress = now
@@ -181,45 +201,42 @@ class WorldNode:
                     "tick": t + 1, "steps": self.steps, "elapsed_s": now - start,
                     "alive": int(self.alive.sum())}))
         wall = time.perf_counter() - start
-        self.tick = self.steps
+        with self.lock:
+            self.tick = self.steps
         self._publish_tick(flags, senses=False)
-        self._drain_guests(0.2)
+        self._wait_for_guests()
         return {"ticks": self.steps, "wall_s": wall, "ticks_per_s": self.steps / wall,
                 "clock": self.clock, "late": self.late, "stale": self.stale,
                 "robots_lost": {str(k): v for k, v in sorted(self.lost.items())},
                 "robots_alive_at_end": int(self.alive.sum()),
                 "food_collected": int(self.world.collected_total)}
 
-    def _collect_lockstep(self, t: int) -> np.ndarray:
+    def _collect_lockstep(self) -> np.ndarray:
         deadline = time.perf_counter() + self.deadline_s
-        while True:
-            waiting = self.alive & (self._act_tick != t)
-            if not waiting.any():
-                break
+        while self._pending > 0:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
-                self.late += int(waiting.sum())
+                self.late += self._pending
                 break
-            self.pump(min(remaining, 0.05))
-        return self._act_tick == t
+            self.wait(min(remaining, 0.05))
+        return self._act_tick == self.tick
 
     def _collect_realtime(self, t: int, until: float) -> np.ndarray:
-        while True:
-            remaining = until - time.perf_counter()
-            if remaining <= 0:
-                break
-            self.pump(remaining)
+        while (remaining := until - time.perf_counter()) > 0:
+            self.wait(remaining)
         fresh = self._act_tick == t
         self.stale += int((self.alive & ~fresh).sum())
         return self._act_tick >= 0
 
-    def _drain_guests(self, quiet_s: float) -> None:
+    def _wait_for_guests(self, timeout: float = 5.0) -> None:
         """Let hosted guests finish the last tick's work."""
-        if not self.guests:
-            return
-        end = time.monotonic() + 5.0
-        while time.monotonic() < end and self.pump(quiet_s):
-            pass
+        end = time.monotonic() + timeout
+        with self.lock:
+            while not all(g.caught_up(self.steps) for g in self.guests):
+                if time.monotonic() > end:
+                    print("world: a hosted guest did not catch up", file=sys.stderr)
+                    return
+                self.wait(0.05)
 
     def finish(self, result: dict) -> None:
         stats = {"role": "world", "malformed": self.malformed, "foreign": self.foreign,
@@ -230,15 +247,21 @@ class WorldNode:
 
 def serve(argv: list[str] | None, make_guests=None) -> int:
     """Entry point shared with the launcher's world-plus-broker host."""
-    args = runfile.node_parser("python -m world", "The world node.").parse_args(argv)
+    parser = runfile.node_parser("python -m world", "The world node.")
+    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                        help="act as the run's zenoh router, listening here (e.g. tcp/127.0.0.1:7447)")
+    args = parser.parse_args(argv)
     runfile.exit_on_sigterm()
     doc = runfile.load(args.config)
     keys = P.Keys(args.run_id)
-    session = open_session("client", args.connect, config_file=args.zenoh_config)
+    mode = "router" if args.listen else "client"
+    session = open_session(mode, args.connect, args.listen, config_file=args.zenoh_config)
     try:
-        mailbox = Mailbox()
-        guests = make_guests(session, keys, doc, mailbox) if make_guests else []
-        node = WorldNode(session, keys, doc, mailbox, guests)
+        mailbox = Mailbox(direct=True)
+        with mailbox.lock:
+            guests = make_guests(session, keys, doc, mailbox) if make_guests else []
+            node = WorldNode(session, keys, doc, mailbox, guests)
+            mailbox.dispatch = node.dispatch
         result = node.run()
         for g in guests:
             finish = getattr(g, "finish", None)

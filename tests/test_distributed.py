@@ -1,0 +1,138 @@
+"""End-to-end runs of the distributed mode: real zenoh router and sessions, real OS processes,
+on loopback (each run picks its own free port and run id)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from swarmevo.config import config_from_dict
+from swarmevo.inline import run_inline
+from swarmevo.launcher import run_distributed
+
+
+def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
+    return config_from_dict({
+        "run": {"robots": robots, "steps": steps, "seed": 3, "selection": "tournament",
+                "robots_per_process": per_process, **run},
+        "world": {"width": 500.0, "height": 400.0, "food": 40},
+        "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40},
+        "comms": {"loss": loss},
+    })
+
+
+def wait_for(condition, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def processes_mentioning(text: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if text in cmd:
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.parametrize("per_process, loss", [(1, 0.0), (5, 0.3), (1, 0.3), (5, 0.0)])
+def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, per_process, loss):
+    cfg = small(loss=loss, per_process=per_process)
+    inline = run_inline(cfg, tmp_path / "inline")
+    dist = run_distributed(cfg, tmp_path / "dist")
+    a = (tmp_path / "inline" / "generations.csv").read_bytes()
+    b = (tmp_path / "dist" / "generations.csv").read_bytes()
+    assert a.count(b"\n") > 40
+    assert a == b
+    for key in ("broadcasts", "deliveries", "lost", "swarm_fitness", "generations_complete"):
+        assert dist[key] == inline[key], key
+    assert dist["ok"] and dist["late"] == 0 and dist["malformed"] == 0
+    assert dist["processes"] == {"recorder": 1, "robot": 10 // per_process, "world": 1}
+    assert dist["messages"]["act"]["received"] == 10 * 1500
+    assert dist["messages"]["sense"]["sent"] == dist["messages"]["sense"]["received"]
+    assert not (tmp_path / "dist" / "failure.json").exists()
+
+
+def test_separate_broker_and_realtime_clock(tmp_path):
+    cfg = small(steps=600, broker_in="separate")
+    inline = run_inline(cfg, tmp_path / "inline")
+    dist = run_distributed(cfg, tmp_path / "sep")
+    assert dist["processes"]["broker"] == 1
+    assert (tmp_path / "inline" / "generations.csv").read_bytes() == \
+        (tmp_path / "sep" / "generations.csv").read_bytes()
+    assert dist["deliveries"] == inline["deliveries"]
+    rt = run_distributed(small(steps=300, clock="realtime", tick_hz=100.0, per_process=5),
+                         tmp_path / "rt")
+    assert rt["ok"] and rt["clock"] == "realtime" and rt["ticks"] == 300
+    assert 0 < rt["ticks_per_s"] <= 110
+    assert rt["stale"] >= 0 and rt["broadcasts"] > 0
+
+
+def launch_cli(tmp_path, *args):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "swarmevo", "run", "--mode", "distributed", "--out", str(out),
+           "--quiet", *args]
+    conf = tmp_path / "c.toml"
+    conf.write_text(small(steps=4000).to_toml())
+    proc = subprocess.Popen(cmd + ["--config", str(conf)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    return proc, out
+
+
+def rows(out: Path) -> int:
+    try:
+        return (out / "generations.csv").read_text().count("\n") - 1
+    except FileNotFoundError:
+        return -1
+
+
+def test_sigkill_of_a_robot_does_not_stop_the_run(tmp_path):
+    proc, out = launch_cli(tmp_path)
+    try:
+        wait_for(lambda: rows(out) >= 3, 120, "the first generations")
+        victims = [p for p in processes_mentioning(str(out)) if "--ids 3-3" in
+                   Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
+        assert len(victims) == 1
+        os.kill(victims[0], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] and summary["ticks"] == 4000
+    assert list(summary["robots_lost"]) == ["3"] and 0 < summary["robots_lost"]["3"] < 4000
+    assert summary["exit_codes"] == {"robots-3-3": -signal.SIGKILL}
+    assert summary["late"] <= 1
+    assert summary["generations_complete"] >= 1
+    assert not processes_mentioning(str(out))
+
+
+def test_ctrl_c_leaves_no_child_alive(tmp_path):
+    proc, out = launch_cli(tmp_path)
+    try:
+        wait_for(lambda: len(processes_mentioning(str(out))) >= 12, 120, "all processes")
+        wait_for(lambda: rows(out) >= 0, 60, "the recorder")
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    wait_for(lambda: not processes_mentioning(str(out)), 10, "every child to be gone")
+    assert not (out / "summary.json").exists()
+    assert json.loads((out / "failure.json").read_text())["failure"] == "interrupted"
+    lines = (out / "generations.csv").read_text().splitlines()
+    assert lines[0].startswith("robot,generation") and all(ln.count(",") == 6 for ln in lines)
