@@ -22,7 +22,13 @@ from comms.session import free_port, open_session, publisher  # noqa: E402
 SENSE_BYTES, ACT_BYTES, BROADCAST_BYTES = 168, 32, 328
 
 
-def robot(endpoint: str, first: int, last: int, broadcast: bool) -> None:
+def burn(us: float) -> None:
+    end = time.thread_time() + us * 1e-6
+    while time.thread_time() < end:
+        pass
+
+
+def robot(endpoint: str, first: int, last: int, broadcast: bool, work_us: float = 0.0) -> None:
     session = open_session("client", [endpoint])
     done = threading.Event()
     lock = threading.Lock()
@@ -34,6 +40,8 @@ def robot(endpoint: str, first: int, last: int, broadcast: bool) -> None:
         def cb(sample):
             with lock:
                 sample.payload.to_bytes()
+                if work_us:
+                    burn(work_us)
                 if broadcast:
                     casts[i].put(cast_payload)
                 acts[i].put(act_payload)
@@ -47,7 +55,7 @@ def robot(endpoint: str, first: int, last: int, broadcast: bool) -> None:
     session.close()
 
 
-def world(robots: int, per_process: int, ticks: int, broadcast: bool) -> float:
+def world(robots: int, per_process: int, ticks: int, broadcast: bool, work_us: float = 0.0) -> float:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = open_session("router", listen=[endpoint])
     cond = threading.Condition()
@@ -72,7 +80,7 @@ def world(robots: int, per_process: int, ticks: int, broadcast: bool) -> float:
     end = publisher(session, "bare/end")
     procs = [subprocess.Popen([sys.executable, __file__, "--robot", endpoint, str(a),
                                str(min(a + per_process, robots) - 1),
-                               "1" if broadcast else "0"])
+                               "1" if broadcast else "0", str(work_us)])
              for a in range(0, robots, per_process)]
     with cond:
         cond.wait_for(lambda: state["alive"] >= robots, 120)
@@ -96,15 +104,18 @@ def world(robots: int, per_process: int, ticks: int, broadcast: bool) -> float:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--robot":
-        robot(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5] == "1")
+        robot(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5] == "1",
+              float(sys.argv[6]))
         return
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, default=50)
     p.add_argument("--per-process", type=int, default=1)
     p.add_argument("--ticks", type=int, default=2000)
     p.add_argument("--no-broadcast", action="store_true")
+    p.add_argument("--work-us", type=float, default=0.0,
+                   help="CPU time each robot burns per tick (a stand-in for its controller)")
     a = p.parse_args()
-    rate = world(a.robots, a.per_process, a.ticks, not a.no_broadcast)
+    rate = world(a.robots, a.per_process, a.ticks, not a.no_broadcast, a.work_us)
     print(f"bare loop: {a.robots} robots, {a.per_process} per process: {rate:.1f} ticks/s")
 
 

@@ -19,9 +19,20 @@ import numpy as np
 
 from robot import controller, fitness
 from robot.config import RobotConfig
+from robot.jit import ENABLED as JIT
 from robot.jit import jit
 from robot.mutation import mutate
 from robot.selection import selection
+
+
+def _advance_lists(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray) -> tuple:
+    """`_advance` for the uncompiled path, on Python lists."""
+    rem = remaining.tolist()
+    ev = evaluating.tolist()
+    rem = [r - 1 for r in rem]
+    remaining[:] = rem
+    credited[:] = ev
+    return sum(ev), min(rem) <= 0
 
 
 class GenerationRecord(NamedTuple):
@@ -49,6 +60,10 @@ def _advance(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray
         if remaining[i] <= 0:
             due = True
     return n_eval, due
+
+
+if not JIT:
+    _advance = _advance_lists  # noqa: F811
 
 
 @jit

@@ -6,6 +6,8 @@ deliveries, step the batch, publish TELEMETRY for finished generations, BROADCAS
 robots, then ACT for every robot, with flags saying what was sent.
 """
 
+import math
+import struct
 import sys
 import time
 from typing import Any
@@ -48,7 +50,7 @@ class RobotNode:
                                 RobotConfig(**doc["robot"]),
                                 [streams.robot_rng(seed, i) for i in ids], n)
         self.local = {r: i for i, r in enumerate(ids)}
-        self.senses: dict[int, list[bytes]] = {}
+        self.senses: dict[int, list[tuple | None]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
         self.malformed = self.foreign = 0
         self.sent = {"act": 0, "broadcast": 0, "telemetry": 0}
@@ -60,7 +62,7 @@ class RobotNode:
         self.telemetry_pubs = [publisher(session, keys.telemetry(r)) for r in ids]
         self.stats_pub = publisher(session, keys.stats("robots", f"{ids[0]}-{ids[-1]}"))
         self._ids_array = np.asarray(ids, dtype=np.int64)
-        self._sense_dtype = P.sense_dtype(self.batch.n_sensors)
+        self._sense_struct = struct.Struct(f"<BBHIIIII{self.batch.n_sensors + 2}d")
         self._missing: dict[int, int] = {}
         self.subs = [s for i, r in enumerate(ids) for s in (
             mailbox.subscribe_payload(session, keys.sense(r), lambda p, i=i: self._on_sense(i, p)),
@@ -85,18 +87,31 @@ class RobotNode:
             self.malformed += 1
 
     def _on_sense(self, i: int, payload: bytes) -> None:
-        """Kept raw until every hosted robot's SENSE for the tick is in; decoded together."""
+        """Checked and unpacked at once (struct, no numpy: this is the hot path of a process);
+        the batch steps when every hosted robot's SENSE for the tick is in."""
         self.received["sense"] += 1
-        tick = P.peek_tick(payload)
+        try:
+            f = self._sense_struct.unpack(payload)
+        except struct.error:
+            self.malformed += 1
+            return
+        if f[0] != P.VERSION or f[1] != P.Kind.SENSE or f[2] != self.batch.n_sensors \
+                or not all(map(math.isfinite, f[8:])):
+            self.malformed += 1
+            return
+        if f[4] != self.ids[i]:
+            self.foreign += 1
+            return
+        tick = f[3]
         if tick <= self.last_tick:
             return
         slots = self.senses.get(tick)
         if slots is None:
-            slots = self.senses[tick] = [b""] * len(self.ids)
+            slots = self.senses[tick] = [None] * len(self.ids)
             self._missing[tick] = len(self.ids)
-        if not slots[i]:
+        if slots[i] is None:
             self._missing[tick] -= 1
-        slots[i] = payload
+        slots[i] = f
         self._step_ready()
 
     def _on_inbox(self, i: int, payload: bytes) -> None:
@@ -116,35 +131,24 @@ class RobotNode:
         else:
             self._receive([m])
 
-    def _decode_senses(self, t: int) -> np.ndarray | None:
-        rec, index = P.decode_many(self.senses[t], self._sense_dtype, P.Kind.SENSE,
-                                   self.batch.n_sensors)
-        ok = index.size == len(self.ids) and bool(np.all(rec["robot"] == self._ids_array)) \
-            and bool(np.isfinite(rec["sensors"]).all() and np.isfinite(rec["odometry"]).all())
-        if not ok:
-            self.malformed += 1
-            return None
-        return rec
-
     def _step_ready(self) -> None:
         while self.senses:
             complete = [t for t, m in self._missing.items() if m == 0]
             if not complete:
                 return
             t = min(complete) if self.lockstep else max(complete)
-            rec = self._decode_senses(t)
-            if rec is not None and self.lockstep:
+            senses = self.senses[t]
+            if self.lockstep:
                 inbox = self.inboxes.get(t - 1, {})
-                need = self._ids_array[(rec["flags"] & NEED_INBOX) == NEED_INBOX]
-                if any(int(r) not in inbox for r in need):
+                if any(f[5] & NEED_INBOX == NEED_INBOX and f[4] not in inbox for f in senses):
                     return
-                self._receive([inbox[r] for r in self.ids if r in inbox])
+                if inbox:
+                    self._receive([inbox[r] for r in self.ids if r in inbox])
                 self.inboxes.pop(t - 1, None)
             for old in [k for k in self.senses if k <= t]:
                 del self.senses[old]
                 del self._missing[old]
-            if rec is not None:
-                self._step(t, rec)
+            self._step(t, senses)
 
     def _receive(self, inboxes: list[P.Inbox]) -> None:
         inboxes = [m for m in inboxes if m.senders.size]
@@ -157,10 +161,12 @@ class RobotNode:
             np.concatenate([m.fitness for m in inboxes]),
             np.concatenate([m.genomes for m in inboxes]))
 
-    def _step(self, t: int, rec: np.ndarray) -> None:
+    def _step(self, t: int, senses: list[tuple]) -> None:
         b = self.batch
-        finished = b.step(t, rec["sensors"].copy(), rec["odometry"].copy(),
-                          rec["collected"].astype(np.int64))
+        s = b.n_sensors
+        values = np.array([f[8:] for f in senses])
+        finished = b.step(t, values[:, :s], values[:, s:],
+                          np.array([f[6] for f in senses], dtype=np.int64))
         self.last_tick = t
         done = set()
         for r in finished:
