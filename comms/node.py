@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
             node = BrokerNode(session, keys, doc, mailbox)
-            mailbox.dispatch = lambda item: node.handle(*item)
+            mailbox.start(lambda item: node.handle(*item))
             token = session.liveliness().declare_token(keys.alive("broker"))
             end_wait: float | None = None
             while not node.done:

@@ -50,14 +50,24 @@ class Mailbox:
     Queued (default): callbacks only enqueue; the main thread takes messages with get().
     Direct: callbacks call `dispatch` at once, in zenoh's thread, under `lock` (a Condition the
     main thread waits on); this saves a thread wake-up per message, which is what limits a
-    swarm of processes on few cores. Build the node while holding `lock`, then set `dispatch`.
+    swarm of processes on few cores. Build the node, then call start(dispatch).
     """
 
     def __init__(self, direct: bool = False) -> None:
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self.direct = direct
-        self.dispatch: Callable[[tuple], None] = lambda item: None
+        self._early: list[tuple] = []
+        self.dispatch: Callable[[tuple], None] = self._early.append
         self.lock = threading.Condition(threading.RLock())
+
+    def start(self, dispatch: Callable[[tuple], None]) -> None:
+        """Direct mode: from now on call dispatch; first replay what arrived before (liveliness
+        history comes during the subscriber's declaration)."""
+        with self.lock:
+            self.dispatch = dispatch
+            early, self._early = self._early, []
+            for item in early:
+                dispatch(item)
 
     def handler(self, tag: str) -> Callable[[zenoh.Sample], None]:
         if not self.direct:
@@ -86,14 +96,15 @@ class Mailbox:
             with lock:
                 fn(payload)
 
-        return session.declare_subscriber(key, on_payload)
+        return session.declare_subscriber(key, _direct(on_payload))
 
     def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
-        return session.declare_subscriber(key, self.handler(tag))
+        return session.declare_subscriber(key, _direct(self.handler(tag)))
 
     def watch(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
         """Liveliness of tokens matching key, current ones included (history)."""
-        return session.liveliness().declare_subscriber(key, self.handler(tag), history=True)
+        return session.liveliness().declare_subscriber(key, _direct(self.handler(tag)),
+                                                       history=True)
 
     def get(self, timeout: float | None) -> tuple | None:
         try:
@@ -104,6 +115,12 @@ class Mailbox:
 
     def put(self, item: tuple) -> None:
         self._q.put(item)
+
+
+def _direct(fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
+    """Run the callback in zenoh's receiving thread (zenoh-python's default hands every sample
+    to a Python thread of its own per subscriber: one more thread switch per message)."""
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 def publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
             node = RobotNode(session, keys, doc, mailbox, ids)
-            mailbox.dispatch = lambda item: node.handle(*item)
+            mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
                 mailbox.lock.wait(0.5)
             if node.ended:

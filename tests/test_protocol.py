@@ -291,11 +291,6 @@ DECODERS = {
     "stats": (P.Kind.STATS, lambda p: P.decode_json(p, P.Kind.STATS)),
     "progress": (P.Kind.PROGRESS, lambda p: P.decode_json(p, P.Kind.PROGRESS)),
 }
-INBOX_HUGE_GENES = pytest.mark.xfail(
-    strict=True, raises=ValueError,
-    reason="BUG comms/protocol.py Inbox.decode builds a numpy dtype from the untrusted "
-           "u32 genes field before checking the length; genes >= 2**28 raises a plain "
-           "ValueError, not MalformedMessage")
 
 
 def garbage(rng: np.random.Generator, kind: int, n: int = 300) -> list[bytes]:
@@ -323,8 +318,7 @@ def decode_or_malformed(decode, payloads: list[bytes]) -> int:
     return decoded
 
 
-@pytest.mark.parametrize("name", [n if n != "inbox" else pytest.param(n, marks=INBOX_HUGE_GENES)
-                                  for n in DECODERS])
+@pytest.mark.parametrize("name", list(DECODERS))
 def test_random_garbage_decodes_or_is_malformed(name):
     kind, decode = DECODERS[name]
     decode_or_malformed(decode, garbage(np.random.default_rng(2024), kind))
@@ -336,29 +330,20 @@ def test_random_body_of_the_right_length_decodes_or_is_malformed(name, payload, 
     rng = np.random.default_rng(99)
     tries = [payload[:8] + rng.integers(0, 256, len(payload) - 8, dtype=np.uint8).tobytes()
              for _ in range(50)]
-    if name.startswith("inbox"):
-        # Keep the genes field, whose huge values are a known bug (see INBOX_HUGE_GENES).
-        tries = [t[:12] + payload[12:16] + t[16:] for t in tries]
     decode_or_malformed(decode, tries)
 
 
-@INBOX_HUGE_GENES
 def test_inbox_with_huge_gene_count_is_malformed():
     payload = P.HEADER.pack(P.VERSION, P.Kind.INBOX, 1, 0) + struct.pack("<II", 0, 2**30)
-    P.Inbox.decode(payload + bytes(48))
+    with pytest.raises(P.MalformedMessage):
+        P.Inbox.decode(payload + bytes(48))
 
 
-@pytest.mark.xfail(strict=True, raises=RecursionError,
-                   reason="BUG comms/protocol.py decode_json does not catch "
-                          "RecursionError from deeply nested JSON")
 def test_json_deeply_nested_is_malformed():
     with pytest.raises(P.MalformedMessage):
         P.decode_json(P.encode_json(P.Kind.END, 0, {})[:8] + b"[" * 100_000, P.Kind.END)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="BUG comms/protocol.py decode_json does not catch the "
-                          "ValueError of an integer over 4300 digits")
 def test_json_huge_integer_is_malformed():
     with pytest.raises(P.MalformedMessage):
         P.decode_json(P.encode_json(P.Kind.END, 0, {})[:8] + b"1" * 5000, P.Kind.END)
@@ -535,9 +520,6 @@ def test_robot_id_rejects_foreign_keys(key):
         P.Keys("abc123").robot_id(key)
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError,
-                   reason="BUG comms/protocol.py Keys.robot_id: str.isdigit() accepts non-ASCII digits "
-                          "such as '\u00b2', which int() then refuses with a plain ValueError")
 def test_robot_id_rejects_non_ascii_digits():
     with pytest.raises(P.MalformedMessage):
         P.Keys("r").robot_id("swarmevo/r/robot/\u00b2/act")

@@ -261,7 +261,7 @@ def serve(argv: list[str] | None, make_guests=None) -> int:
         with mailbox.lock:
             guests = make_guests(session, keys, doc, mailbox) if make_guests else []
             node = WorldNode(session, keys, doc, mailbox, guests)
-            mailbox.dispatch = node.dispatch
+            mailbox.start(node.dispatch)
         result = node.run()
         for g in guests:
             finish = getattr(g, "finish", None)
