@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic
@@ -21,6 +22,7 @@ from comms import runfile
 from comms.session import Mailbox, is_put, open_session
 
 STATS_WAIT_S = 5.0
+_NONE = np.zeros(0, dtype=np.int64)
 
 
 class RecorderNode:
@@ -32,6 +34,7 @@ class RecorderNode:
         self.steps = int(run["steps"])
         self.lockstep = run.get("clock", "lockstep") == "lockstep"
         self.observer = observer
+        self.foraging = run["task"] == "foraging"
         self.writer = GenerationsWriter(self.out / "generations.csv")
         self.swarm = SwarmFitness(self.n)
         self.rows: dict[int, dict[int, P.Telemetry]] = {}
@@ -50,6 +53,8 @@ class RecorderNode:
                      mailbox.subscribe(session, keys.stats_all, "stats"),
                      mailbox.watch(session, keys.alive("robots", "*"), "alive-robots"),
                      mailbox.watch(session, keys.alive("world"), "alive-world")]
+        if observer is not None:
+            self.subs.append(mailbox.subscribe(session, keys.inbox("*"), "inbox"))
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
@@ -57,6 +62,11 @@ class RecorderNode:
                 self._on_telemetry(key, P.Telemetry.decode(payload))
             elif tag == "state":
                 self._on_state(P.State.decode(payload))
+            elif tag == "inbox":
+                m = P.Inbox.decode(payload)
+                if self.observer is not None and m.senders.size:
+                    self.observer.deliveries(m.tick, m.senders,
+                                             np.full(m.senders.size, m.receiver), _NONE, _NONE)
             elif tag == "end":
                 self.end = P.decode_json(payload, P.Kind.END)[1]
             elif tag == "stats":
@@ -89,7 +99,9 @@ class RecorderNode:
     def _on_state(self, s: P.State) -> None:
         self.received["state"] += 1
         if self.observer is not None:
-            self.observer.world_state(s)
+            self.observer.world_state(s.tick, s.poses[:, :2], s.poses[:, 2],
+                                      (s.flags & P.LISTENING) != 0,
+                                      s.food if self.foraging else None)
         if self.lockstep and s.tick >= 1:
             done = (s.flags & P.GENERATION_DONE) != 0
             self.expected[s.tick - 1] = {int(i) for i in done.nonzero()[0]}
@@ -116,7 +128,10 @@ class RecorderNode:
             except ValueError:
                 self.malformed += 1
             if self.observer is not None:
-                self.observer.generation(r)
+                self.observer.generation(r.robot, r.generation, r.end_tick, r.fitness)
+        for g, value in self.swarm.new_values():
+            if self.observer is not None:
+                self.observer.swarm_fitness(g, value, records[-1].end_tick)
 
     @property
     def complete(self) -> bool:
@@ -181,7 +196,15 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     try:
         mailbox = Mailbox()
-        node = RecorderNode(session, keys, doc, mailbox, args.out)
+        observer = None
+        if doc["run"].get("record", True):
+            from analysis.observe import open_recording
+            from world.arena import walls
+            from world.config import WorldConfig
+
+            observer = open_recording(doc, args.config.read_text(),
+                                      walls(WorldConfig(**doc["world"])), args.out)
+        node = RecorderNode(session, keys, doc, mailbox, args.out, observer)
         token = session.liveliness().declare_token(keys.alive("recorder"))
         stop_at: float | None = None
         while True:

@@ -56,6 +56,13 @@ class SwarmFitness:
         """Generations completed by every robot."""
         return min((len(s) for s in self._by_robot), default=0)
 
+    def new_values(self) -> list[tuple[int, float]]:
+        """(generation, F_s) for generations completed since the last call."""
+        g = self.complete
+        done = getattr(self, "_reported", 0)
+        self._reported = g
+        return [(k, float(sum(s[k] for s in self._by_robot))) for k in range(done, g)]
+
     def values(self) -> list[float]:
         g = self.complete
         if g == 0:

@@ -31,18 +31,35 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, metavar="DIR", help="run directory (default: runs/<time>-...)")
     p.add_argument("--force", action="store_true", help="reuse a non-empty --out directory")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--no-record", action="store_true", help="no rerun recording (run.record)")
+    p.add_argument("--record-every", type=int, metavar="N",
+                   help="record one tick in N (run.record_every, default 25)")
+    p.add_argument("--record-rays", action="store_true", help="also record sensor rays")
+    p.add_argument("--record-live", action="store_true",
+                   help="also stream to a rerun viewer that is already running")
+    p.add_argument("--clock", choices=("lockstep", "realtime"))
+    p.add_argument("--tick-hz", type=float, metavar="H", help="realtime clock rate")
+    p.add_argument("--deadline-s", type=float, metavar="S", help="lockstep deadline per tick")
+    p.add_argument("--robots-per-process", type=int, metavar="K")
+    p.add_argument("--broker-in", choices=("world", "separate"))
     return p
 
 
 SHORTHANDS = {"mode": "run.mode", "task": "run.task", "selection": "run.selection",
               "robots": "run.robots", "steps": "run.steps", "seed": "run.seed",
-              "loss": "comms.loss"}
+              "loss": "comms.loss", "record_every": "run.record_every", "clock": "run.clock",
+              "tick_hz": "run.tick_hz", "deadline_s": "run.deadline_s",
+              "robots_per_process": "run.robots_per_process", "broker_in": "run.broker_in"}
+SWITCHES = {"no_record": ("run.record", False), "record_rays": ("run.record_rays", True),
+            "record_live": ("run.record_live", True)}
 
 
 def cmd_run(argv: list[str]) -> int:
     args = run_parser().parse_args(argv)
     overrides = {key: getattr(args, flag) for flag, key in SHORTHANDS.items()
                  if getattr(args, flag) is not None}
+    overrides.update({key: value for flag, (key, value) in SWITCHES.items()
+                      if getattr(args, flag)})
     try:
         config = resolve(args.config, args.set, overrides)
     except ConfigError as e:

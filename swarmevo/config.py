@@ -34,8 +34,8 @@ class RunConfig:
     mode: str = field(default="distributed", metadata={"choices": MODES})
     task: str = field(default="foraging", metadata={"choices": TASKS})
     selection: str = field(default="best", metadata={"choices": SELECTIONS})
-    robots: int = field(default=50, metadata={"min": 1, "max": 100_000})
-    steps: int = field(default=6000, metadata={"min": 1, "max": 10**10})
+    robots: int = field(default=50, metadata={"min": 1, "max": 65_535})
+    steps: int = field(default=6000, metadata={"min": 1, "max": 2**32 - 2})
     seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1})
     clock: str = field(default="lockstep", metadata={"choices": CLOCKS})
     tick_hz: float = field(default=100.0, metadata={"min": 0.1, "max": 100_000.0})
@@ -44,6 +44,10 @@ class RunConfig:
     broker_in: str = field(default="world", metadata={"choices": BROKER_HOSTS})
     router_in: str = field(default="world", metadata={"choices": ROUTER_HOSTS})
     start_timeout_s: float = field(default=120.0, metadata={"min": 1.0, "max": 3600.0})
+    record: bool = True
+    record_every: int = field(default=25, metadata={"min": 1, "max": 10**9})
+    record_rays: bool = False
+    record_live: bool = False
 
 
 SECTIONS: dict[str, type] = {

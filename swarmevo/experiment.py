@@ -101,7 +101,8 @@ def run_settings(cell: Cell, steps: int, base_seed: int, mode: str) -> dict[str,
     """The run's configuration as a nested dict (swarmevo.config.config_from_dict's input)."""
     return {
         "run": {"mode": mode, "task": cell.task, "selection": cell.selection,
-                "robots": cell.robots, "steps": steps, "seed": cell_seed(base_seed, cell)},
+                "robots": cell.robots, "steps": steps, "seed": cell_seed(base_seed, cell),
+                "record": False},
         "comms": {"loss": cell.loss},
     }
 
@@ -119,7 +120,7 @@ def settings_mismatch(path: Path, settings: dict[str, dict[str, object]]) -> str
         return f"{path}: finished, but its config.toml cannot be read ({error})"
     for section, values in settings.items():
         for key, wanted in values.items():
-            if key == "mode":
+            if key in ("mode", "record"):
                 continue
             found = config.get(section, {}).get(key)
             if not _same(found, wanted):

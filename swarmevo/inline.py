@@ -4,12 +4,29 @@ import time
 from pathlib import Path
 from typing import Any
 
+from analysis.observe import open_recording
 from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic, write_text_atomic
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation
 
 PROGRESS_EVERY = 1024
+
+
+def observe_world(rec, sim: Simulation, tick: int) -> None:
+    """The world at `tick` (before it is stepped), as the distributed recorder sees it."""
+    w = sim.world
+    rays = w.sensors if rec.record_rays else None
+    rec.world_state(tick, w.positions, w.angles, ~sim.robots.evaluating,
+                    w.food if w.foraging else None,
+                    None if rays is None else rays[:, :8],
+                    None if rays is None or not w.foraging else rays[:, 8:])
+
+
+def observe_deliveries(rec, sim: Simulation, tick: int) -> None:
+    d, lost = sim.deliveries, sim.broker.lost_pairs
+    if d.receivers.size or lost[0].size:
+        rec.deliveries(tick, d.senders, d.receivers, lost[0], lost[1])
 
 
 def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[str, Any]:
@@ -24,21 +41,37 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     writer = GenerationsWriter(out / "generations.csv")
     bar = Progress(config.run.steps, "inline", progress)
     steps = config.run.steps
+    rec = open_recording(config.to_dict(), config.to_toml(), sim.world.walls, out) \
+        if config.run.record else None
     try:
         start = time.perf_counter()
+        every = rec.every if rec is not None else 0
         for tick in range(steps):
+            if every and tick % every == 0:
+                observe_world(rec, sim, tick)
             finished = sim.step()
+            if every:
+                observe_deliveries(rec, sim, tick)
             if finished:
                 writer.write(finished)
                 for r in finished:
                     fs.add(r.robot, r.generation, r.fitness)
+                    if rec is not None:
+                        rec.generation(r.robot, r.generation, r.end_tick, r.fitness)
+                for g, value in fs.new_values():
+                    if rec is not None:
+                        rec.swarm_fitness(g, value, tick)
             if tick % PROGRESS_EVERY == 0:
                 bar.update(tick, f"gen {fs.complete}")
         wall = time.perf_counter() - start
+        if rec is not None:
+            observe_world(rec, sim, steps)
         bar.update(steps, f"gen {fs.complete}", force=True)
     finally:
         writer.close()
         bar.close()
+        if rec is not None:
+            rec.close()
     broker = sim.broker
     summary = {
         "mode": "inline",

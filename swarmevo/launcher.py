@@ -4,8 +4,8 @@ and stops them all on completion, Ctrl-C, SIGTERM or a failed component."""
 
 import os
 import secrets
-import socket
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -176,18 +176,24 @@ def _raise_interrupt(*_: Any) -> None:
 
 
 def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
-    """Wait for the world and the recorder to finish; the reason the run failed, or None."""
+    """Wait for the world and the recorder to finish; the reason the run failed, or None.
+
+    A robot process that dies is reported, not fatal (the world skips it). A recorder that dies
+    does not stop the run either, but leaves it incomplete."""
     recorder_deadline: float | None = None
     while True:
         launch.poll()
         for c in launch.children:
-            if c.returncode not in (None, 0) and c.role in ("world", "broker", "recorder"):
+            if c.returncode not in (None, 0) and c.role in ("world", "broker"):
                 return f"{c.name} exited with status {c.returncode}"
-        world = [c for c in launch.children if c.role == "world"][0]
+        world = next(c for c in launch.children if c.role == "world")
+        recorder = next(c for c in launch.children if c.role == "recorder")
         if world.returncode == 0:
+            if recorder.returncode not in (None, 0):
+                return f"the recorder exited with status {recorder.returncode}: records incomplete"
             if recorder_deadline is None:
                 recorder_deadline = time.monotonic() + RECORDER_GRACE_S
-            if not launch.running("recorder"):
+            if recorder.returncode == 0:
                 return None
             if time.monotonic() > recorder_deadline:
                 return "the recorder did not finish"

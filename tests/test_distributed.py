@@ -136,3 +136,33 @@ def test_ctrl_c_leaves_no_child_alive(tmp_path):
     assert json.loads((out / "failure.json").read_text())["failure"] == "interrupted"
     lines = (out / "generations.csv").read_text().splitlines()
     assert lines[0].startswith("robot,generation") and all(ln.count(",") == 6 for ln in lines)
+
+
+def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
+    from analysis import rrd
+
+    dist = run_distributed(small(steps=600, record_every=10), tmp_path / "rec")
+    r = rrd.read(tmp_path / "rec" / "recording.rrd")
+    ticks, pos = r.robot_positions()
+    assert ticks.tolist() == list(range(0, 601, 10)) and pos.shape[1:] == (10, 2)
+    np_fs = r.swarm_fitness()[1].tolist()
+    assert np_fs == dist["swarm_fitness"]
+    proc, out = launch_cli(tmp_path)
+    try:
+        wait_for(lambda: rows(out) >= 3, 120, "the first generations")
+        recorder = [p for p in processes_mentioning(str(out)) if "analysis.recorder" in
+                    Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
+        os.kill(recorder[0], signal.SIGKILL)
+        proc.communicate(timeout=180)
+    finally:
+        proc.kill()
+    assert proc.returncode == 1
+    failure = json.loads((out / "failure.json").read_text())
+    assert "recorder" in failure["failure"] and failure["processes"]["robot"] == 10
+    assert not (out / "summary.json").exists()
+    lines = (out / "generations.csv").read_text().splitlines()
+    assert len(lines) >= 4 and all(ln.count(",") == 6 for ln in lines)
+    assert subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify",
+                           "--check-footers", "false", str(out / "recording.rrd")],
+                          capture_output=True).returncode == 0
+    assert not processes_mentioning(str(out))

@@ -5,8 +5,10 @@ from robot.config import RobotConfig
 from robot.fitness import credit, navigation_reward
 from robot.medea import RobotBatch
 
+DEFAULT = RobotConfig()
 
-def batch(ids, task="foraging", selection="best", config=RobotConfig(), seed=1, total=None):
+
+def batch(ids, task="foraging", selection="best", config=DEFAULT, seed=1, total=None):
     s = 16 if task == "foraging" else 8
     return RobotBatch(ids, s, task, selection, config,
                       [streams.robot_rng(seed, i) for i in ids], total)

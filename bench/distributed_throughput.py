@@ -1,0 +1,54 @@
+"""Distributed lockstep throughput vs the bare transport floor, same process layouts.
+
+For 50 robots at 1, 5, 10 and 50 robots per process: a real `swarmevo` lockstep run (foraging,
+best, recording off) and bench/bare_loop.py's sense/act loop (same router placement, same message
+sizes), interleaved, printing both rates and their ratio.
+
+    python bench/distributed_throughput.py [--steps 2000] [--layouts 1,5,10,50]
+"""
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from swarmevo.config import config_from_dict
+from swarmevo.launcher import run_distributed
+
+BARE = Path(__file__).with_name("bare_loop.py")
+
+
+def bare(per_process: int, ticks: int) -> float:
+    out = subprocess.run([sys.executable, str(BARE), "--robots", "50", "--per-process",
+                          str(per_process), "--ticks", str(ticks), "--no-broadcast"],
+                         capture_output=True, text=True, check=True).stdout
+    return float(re.search(r"([\d.]+) ticks/s", out).group(1))
+
+
+def real(per_process: int, steps: int, extra: dict) -> dict:
+    cfg = config_from_dict({"run": {"mode": "distributed", "robots": 50, "steps": steps,
+                                    "robots_per_process": per_process, "record": False, **extra}})
+    with tempfile.TemporaryDirectory() as tmp:
+        return run_distributed(cfg, Path(tmp) / "run")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=2000)
+    p.add_argument("--layouts", default="1,5,10,50")
+    p.add_argument("--broker-in", default="world", choices=("world", "separate"))
+    a = p.parse_args()
+    print(f"{'robots/process':>14} {'swarmevo ticks/s':>17} {'bare ticks/s':>13} {'ratio':>6}"
+          f" {'start-up s':>10}")
+    for k in (int(x) for x in a.layouts.split(",")):
+        s = real(k, a.steps, {"broker_in": a.broker_in})
+        b = bare(k, a.steps)
+        r = s["ticks_per_s"]
+        print(f"{k:>14} {r:>17.1f} {b:>13.1f} {r / b:>6.2f} "
+              f"{s['launcher_wall_s'] - s['wall_s']:>10.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

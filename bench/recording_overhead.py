@@ -1,0 +1,41 @@
+"""Cost of the rerun recording on an inline 50-robot foraging run: with and without, alternated
+in one process run so both see the same machine; prints the wall times and the overhead.
+
+    python bench/recording_overhead.py [--steps 50000] [--repeats 3] [--every 25]
+"""
+
+import argparse
+import tempfile
+from pathlib import Path
+
+from swarmevo.config import config_from_dict
+from swarmevo.inline import run_inline
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=50_000)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--every", type=int, default=25)
+    a = p.parse_args()
+    best = {True: float("inf"), False: float("inf")}
+    size = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(a.repeats):
+            for record in (False, True):
+                cfg = config_from_dict({"run": {"mode": "inline", "steps": a.steps, "seed": rep,
+                                                "record": record, "record_every": a.every}})
+                out = Path(tmp) / f"{rep}-{record}"
+                s = run_inline(cfg, out)
+                best[record] = min(best[record], s["wall_s"])
+                if record:
+                    size = (out / "recording.rrd").stat().st_size
+    off, on = best[False], best[True]
+    print(f"steps {a.steps}, every {a.every}: without {off:.3f} s ({a.steps / off:,.0f} steps/s), "
+          f"with {on:.3f} s ({a.steps / on:,.0f} steps/s): overhead {100 * (on / off - 1):.1f} %")
+    print(f"recording: {size / 1e6:.2f} MB, projected for 500,000 steps: "
+          f"{size / a.steps * 5e5 / 1e6:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
