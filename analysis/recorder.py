@@ -64,13 +64,16 @@ class RecorderNode:
                 self._on_state(P.State.decode(payload))
             elif tag == "inbox":
                 m = P.Inbox.decode(payload)
-                if self.observer is not None and m.senders.size:
+                if m.receiver != self.keys.robot_id(key) or m.receiver >= self.n \
+                        or (m.senders >= self.n).any():
+                    self.foreign += 1
+                elif self.observer is not None and m.senders.size:
                     self.observer.deliveries(m.tick, m.senders,
                                              np.full(m.senders.size, m.receiver), _NONE, _NONE)
             elif tag == "end":
                 self.end = P.decode_json(payload, P.Kind.END)[1]
             elif tag == "stats":
-                body = P.decode_json(payload, P.Kind.STATS)[1]
+                body = _checked_stats(P.decode_json(payload, P.Kind.STATS)[1])
                 self.stats[key.rsplit("/stats/", 1)[-1]] = body
             elif tag == "alive-robots":
                 name = key.rsplit("/", 1)[-1]
@@ -98,6 +101,9 @@ class RecorderNode:
 
     def _on_state(self, s: P.State) -> None:
         self.received["state"] += 1
+        if s.flags.size != self.n:
+            self.malformed += 1
+            return
         if self.observer is not None:
             self.observer.world_state(s.tick, s.poses[:, :2], s.poses[:, 2],
                                       (s.flags & P.LISTENING) != 0,
@@ -119,14 +125,18 @@ class RecorderNode:
             self.written_through = t
 
     def _write(self, records: list[P.Telemetry]) -> None:
-        if not records:
-            return
-        self.writer.write([r.row() for r in records])
-        for r in records:
+        accepted = []
+        for r in records:  # a row out of its robot's sequence is garbage: never written
             try:
                 self.swarm.add(r.robot, r.generation, r.fitness)
             except ValueError:
                 self.malformed += 1
+                continue
+            accepted.append(r)
+        if not accepted:
+            return
+        self.writer.write([r.row() for r in accepted])
+        for r in accepted:
             if self.observer is not None:
                 self.observer.generation(r.robot, r.generation, r.end_tick, r.fitness)
         for g, value in self.swarm.new_values():
@@ -181,6 +191,24 @@ class RecorderNode:
         self.writer.close()
         if self.observer is not None:
             self.observer.close()
+
+
+STATS_COUNTS = ("malformed", "foreign", "rejected", "broadcasts", "deliveries", "lost",
+                "missing_broadcasts")
+
+
+def _checked_stats(body: dict) -> dict:
+    """A STATS body whose counters are integers (MalformedMessage otherwise)."""
+    def count(v: Any) -> bool:
+        return type(v) is int and v >= 0
+
+    if not all(count(body[k]) for k in STATS_COUNTS if k in body):
+        raise P.MalformedMessage("STATS: a counter is not a non-negative integer")
+    for k in ("sent", "received"):
+        table = body.get(k, {})
+        if not (isinstance(table, dict) and all(count(v) for v in table.values())):
+            raise P.MalformedMessage(f"STATS: {k} is not a table of counts")
+    return body
 
 
 def main(argv: list[str] | None = None) -> int:

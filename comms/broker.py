@@ -3,7 +3,15 @@
 Broadcasts of one tick are processed in sender order, receivers in id order, so the result
 never depends on the order in which they arrived. With latency L a broadcast reaches every
 robot in range at send time and is delivered L ticks later to those of them that are
-listening then; loss is drawn per delivery at delivery time, from the broker's own generator.
+listening then; with jitter J each (sender, receiver) delivery waits L + U{0..J} ticks, drawn
+at send time (one integer per in-range pair, in order). The deliveries due at a tick are
+processed in (send tick, sender, receiver) order. Loss is drawn per delivery at delivery time,
+from the broker's own generator: independent (one random() per due delivery), or bursty
+(Gilbert–Elliott, one two-state chain per (sender, receiver) link, stepped once per delivery
+attempt on that link: two random() per due delivery, the state's then the drop's). A link's
+chain starts, at its first attempt, in a state drawn from the chain's stationary distribution,
+so the long-run drop rate is `CommsConfig.burst_loss_rate` from the first attempt on. The link
+states take n_robots² bytes.
 """
 
 from typing import NamedTuple
@@ -63,6 +71,30 @@ def in_range_pairs(broadcasting: np.ndarray, positions: np.ndarray, receiving: n
     return count
 
 
+@njit(cache=True)
+def burst_drops(states: np.ndarray, senders: np.ndarray, receivers: np.ndarray,
+                u: np.ndarray, p_good_bad: float, p_bad_good: float, loss_good: float,
+                loss_bad: float, bad_share: float) -> np.ndarray:
+    """Gilbert–Elliott drops for due deliveries in order; `states` (n x n int8: -1 unseen,
+    0 good, 1 bad) is updated in place; u holds two uniforms per delivery."""
+    m = senders.shape[0]
+    dropped = np.zeros(m, dtype=np.bool_)
+    for k in range(m):
+        s = senders[k]
+        r = receivers[k]
+        state = states[s, r]
+        a = u[2 * k]
+        if state < 0:
+            state = 1 if a < bad_share else 0
+        elif state == 0:
+            state = 1 if a < p_good_bad else 0
+        else:
+            state = 0 if a < p_bad_good else 1
+        states[s, r] = state
+        dropped[k] = u[2 * k + 1] < (loss_bad if state == 1 else loss_good)
+    return dropped
+
+
 class Broker:
     """Routes broadcasts to listening robots in range; counts broadcasts, deliveries, losses."""
 
@@ -81,6 +113,9 @@ class Broker:
         self.deliveries = 0
         self.lost = 0
         self.lost_pairs: tuple[np.ndarray, np.ndarray] = (self._empty.senders, self._empty.senders)
+        self.burst = config.loss_model == "burst"
+        self.link_states = np.full((n_robots, n_robots) if self.burst else (0, 0), -1,
+                                   dtype=np.int8)
 
     def _pairs(self, broadcasting: np.ndarray, positions: np.ndarray,
                receiving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -98,8 +133,8 @@ class Broker:
         """Deliveries due at `tick`, given the tick's broadcasts (robot-indexed arrays, masked by
         `broadcasting`), all robots' positions and who is listening now."""
         self.broadcasts += int(broadcasting.sum()) if n_broadcasts is None else n_broadcasts
-        latency = self.config.latency
-        if latency == 0:
+        latency, jitter = self.config.latency, self.config.jitter
+        if latency == 0 and jitter == 0:
             senders, receivers = self._pairs(broadcasting, positions, listening)
             if senders.size == 0:
                 return self._apply_loss(self._empty)
@@ -108,9 +143,15 @@ class Broker:
             return self._apply_loss(due)
         senders, receivers = self._pairs(broadcasting, positions, self._everyone)
         if senders.size:
-            self._queue.setdefault(tick + latency, []).append(Deliveries(
-                receivers.copy(), senders.copy(), generation[senders], fitness[senders],
-                genomes[senders]))
+            sent = Deliveries(receivers.copy(), senders.copy(), generation[senders],
+                              fitness[senders], genomes[senders])
+            if jitter == 0:
+                self._queue.setdefault(tick + latency, []).append(sent)
+            else:
+                due_at = tick + latency + self.rng.integers(0, jitter, size=senders.size,
+                                                            endpoint=True)
+                for t in np.unique(due_at).tolist():
+                    self._queue.setdefault(t, []).append(_select_rows(sent, due_at == t))
         batches = self._queue.pop(tick, None)
         if not batches:
             return self._apply_loss(self._empty)
@@ -118,13 +159,20 @@ class Broker:
         return self._apply_loss(_select_rows(due, listening[due.receivers]))
 
     def _apply_loss(self, due: Deliveries) -> Deliveries:
-        loss = self.config.loss
-        if loss > 0.0 and due.receivers.size:
-            kept = self.rng.random(due.receivers.size) >= loss
-            dropped = ~kept
+        c = self.config
+        dropped = None
+        if due.receivers.size:
+            if self.burst:
+                dropped = burst_drops(self.link_states, due.senders, due.receivers,
+                                      self.rng.random(2 * due.receivers.size),
+                                      c.burst_p_good_bad, c.burst_p_bad_good, c.burst_loss_good,
+                                      c.burst_loss_bad, c.burst_bad_share)
+            elif c.loss > 0.0:
+                dropped = self.rng.random(due.receivers.size) < c.loss
+        if dropped is not None:
             self.lost += int(dropped.sum())
             self.lost_pairs = (due.senders[dropped], due.receivers[dropped])
-            due = _select_rows(due, kept)
+            due = _select_rows(due, ~dropped)
         elif self.lost_pairs[0].size:
             self.lost_pairs = (self._empty.senders, self._empty.senders)
         self.deliveries += due.receivers.size

@@ -79,13 +79,38 @@ class BrokerNode:
         """Kept raw until its tick is routed; decoded then, all senders at once."""
         self.received["broadcast"] += 1
         tick = P.peek_tick(payload)
+        if self.lockstep and tick < self.next_tick:
+            return
+        slot = self.pending.setdefault(tick if self.lockstep else 0, {})
+        old = slot.get(rid)
+        if old is not None and not self._keep_new(rid, old, payload):
+            return
+        slot[rid] = payload
         if self.lockstep:
-            if tick < self.next_tick:
-                return
-            self.pending.setdefault(tick, {})[rid] = payload
             self._route_ready()
-        else:
-            self.pending.setdefault(0, {})[rid] = payload
+
+    def _keep_new(self, rid: int, old: bytes, new: bytes) -> bool:
+        """Two payloads in one slot (garbage, or realtime's newer one): the new one replaces the
+        old unless it is invalid and the old one is not; the one let go is counted here."""
+        if self._valid_broadcast(rid, new):
+            if self.lockstep and self._valid_broadcast(rid, old):
+                self.foreign += 1  # a second valid BROADCAST(t) for one robot: keep the first
+                return False
+            self.malformed += not self._valid_broadcast(rid, old)
+            return True
+        if self._valid_broadcast(rid, old):
+            self.malformed += 1
+            return False
+        self.malformed += 1
+        return True
+
+    def _valid_broadcast(self, rid: int, payload: bytes) -> bool:
+        if len(payload) != self._dtype.itemsize:
+            return False
+        r = np.frombuffer(payload, self._dtype)[0]
+        return (r["version"] == P.VERSION and r["kind"] == P.Kind.BROADCAST
+                and r["count"] == self.genes and r["sender"] == rid
+                and bool(np.isfinite(r["fitness"])) and bool(np.isfinite(r["genome"]).all()))
 
     def _decode_broadcasts(self, got: dict[int, bytes], wanted: np.ndarray) -> np.ndarray:
         """Fill generation/fitness/genomes rows of valid broadcasts; returns who broadcast."""

@@ -108,17 +108,20 @@ class Keys:
         return int(chunk)
 
 
-def _header(payload: bytes, kind: Kind, size: int | None = None) -> tuple[int, int]:
+def _header(payload: bytes, kind: Kind, size: int | None = None,
+            count: int | None = None) -> tuple[int, int]:
     if len(payload) < HEADER.size:
         raise MalformedMessage(f"{kind.name}: {len(payload)} bytes is shorter than the header")
-    version, k, count, tick = HEADER.unpack_from(payload)
+    version, k, n, tick = HEADER.unpack_from(payload)
     if version != VERSION:
         raise MalformedMessage(f"{kind.name}: version {version}, expected {VERSION}")
     if k != kind:
         raise MalformedMessage(f"{kind.name}: kind {k}, expected {int(kind)}")
     if size is not None and len(payload) != size:
         raise MalformedMessage(f"{kind.name}: {len(payload)} bytes, expected {size}")
-    return count, tick
+    if count is not None and n != count:
+        raise MalformedMessage(f"{kind.name}: count {n}, expected {count}")
+    return n, tick
 
 
 def _dtype(fields: list[tuple]) -> np.dtype:
@@ -196,7 +199,7 @@ class Act:
 
     @staticmethod
     def decode(payload: bytes) -> "Act":
-        _header(payload, Kind.ACT, ACT.size)
+        _header(payload, Kind.ACT, ACT.size, count=0)
         _, _, _, tick, robot, flags, vt, vr = ACT.unpack(payload)
         return Act(tick, robot, flags, vt, vr)
 
@@ -288,6 +291,8 @@ class Inbox:
             raise MalformedMessage(f"INBOX: {len(payload)} bytes, expected {size}")
         dt = inbox_dtype(g)
         rows = np.frombuffer(payload, dt, count, HEADER.size + INBOX_HEAD.size)
+        if not (np.isfinite(rows["fitness"]).all() and np.isfinite(rows["genome"]).all()):
+            raise MalformedMessage("INBOX: non-finite fitness or genome")
         return Inbox(tick, receiver, rows["sender"].astype(np.int64),
                      rows["generation"].astype(np.int64), rows["fitness"].copy(),
                      rows["genome"].reshape(count, g).copy())
@@ -316,8 +321,10 @@ class Telemetry:
 
     @staticmethod
     def decode(payload: bytes) -> "Telemetry":
-        _header(payload, Kind.TELEMETRY, TELEMETRY.size)
+        _header(payload, Kind.TELEMETRY, TELEMETRY.size, count=0)
         f = TELEMETRY.unpack(payload)
+        if not np.isfinite(f[8]):
+            raise MalformedMessage("TELEMETRY: non-finite fitness")
         return Telemetry(f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11])
 
     def row(self) -> tuple:
@@ -362,6 +369,8 @@ class State:
         off += flags_size
         poses = np.frombuffer(payload, "<f8", 3 * n, off).reshape(n, 3).copy()
         food = np.frombuffer(payload, "<f8", 2 * n_food, off + 24 * n).reshape(n_food, 2).copy()
+        if not (np.isfinite(poses).all() and np.isfinite(food).all()):
+            raise MalformedMessage("STATE: non-finite pose or food position")
         return State(tick, flags, poses, food)
 
 

@@ -112,9 +112,12 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
 
     def on_progress(sample) -> None:
         try:
-            latest.update(P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1])
+            body = P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1]
         except P.MalformedMessage:
-            pass
+            return
+        tick, alive = body.get("tick"), body.get("alive")
+        if type(tick) is int and type(alive) is int:  # anything else is garbage
+            latest.update(tick=tick, alive=alive)
 
     previous_term = None
     if threading.current_thread() is threading.main_thread():

@@ -94,11 +94,12 @@ class WorldNode:
         """A command from robot rid: checked completely here (it is cheap), stored if current."""
         self.received["act"] += 1
         try:
-            version, kind, _, tick, robot, flags, vt, vr = P.ACT.unpack(payload)
+            version, kind, count, tick, robot, flags, vt, vr = P.ACT.unpack(payload)
         except struct.error:
             self.malformed += 1
             return
-        if version != P.VERSION or kind != P.Kind.ACT or not (math.isfinite(vt) and math.isfinite(vr)):
+        if version != P.VERSION or kind != P.Kind.ACT or count != 0 \
+                or not (math.isfinite(vt) and math.isfinite(vr)):
             self.malformed += 1
             return
         if robot != rid:

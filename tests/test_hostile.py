@@ -1,0 +1,247 @@
+"""Hostile input: garbage published to every key of a running distributed run.
+
+A real run (CLI in a subprocess) is flooded, from a separate zenoh session connected to its
+router, with random, truncated, oversized, wrong-version, wrong-kind, wrong-count and
+NaN/inf-carrying payloads on every key it uses. END payloads are all malformed (a valid END
+would legitimately end the run). The run must complete with intact records and count the
+garbage as malformed or foreign.
+"""
+
+import json
+import math
+import os
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from comms import protocol as P
+from comms.node import genome_length
+from comms.session import open_session
+from swarmevo.config import config_from_dict
+
+ROBOTS, STEPS, PER_PROCESS = 6, 2000, 3
+NAN_VALUES = (math.nan, math.inf, -math.inf)
+
+
+def wait_for(condition: Callable[[], object], timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """Pids (other than ours) whose command line contains `text`."""
+    return [int(e.name) for e in Path("/proc").iterdir()
+            if e.name.isdigit() and int(e.name) != os.getpid() and text in " ".join(cmdline(int(e.name)))]
+
+
+def cmdline(pid: int) -> list[str]:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+    except OSError:
+        return []
+
+
+def run_endpoint(out: Path) -> tuple[str, str] | None:
+    """(router endpoint, run id) from the command line of the run's world process."""
+    for pid in processes_mentioning(str(out)):
+        args = cmdline(pid)
+        if "--listen" in args and "--run-id" in args:
+            return args[args.index("--listen") + 1], args[args.index("--run-id") + 1]
+    return None
+
+
+def listening(endpoint: str) -> bool:
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    try:
+        with socket.create_connection((host, int(port)), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def with_floats(payload: bytes, offset: int, count: int, rng: np.random.Generator) -> bytes:
+    """`payload` with some of the `count` float64s at `offset` replaced by NaN or +-inf."""
+    b = bytearray(payload)
+    for k in rng.choice(count, size=int(rng.integers(1, count + 1)), replace=False):
+        struct.pack_into("<d", b, offset + 8 * int(k), NAN_VALUES[int(rng.integers(3))])
+    return bytes(b)
+
+
+class Garbage:
+    """Malformed payloads for each key of a run with `n` robots and `genes` genes."""
+
+    def __init__(self, n: int, genes: int, n_sensors: int, rng: np.random.Generator) -> None:
+        self.n, self.genes, self.s, self.rng = n, genes, n_sensors, rng
+
+    def valid(self, topic: str, robot: int, tick: int) -> tuple[bytes, int, int]:
+        """A well-formed payload and where (offset, count) its float64 fields lie."""
+        g = self.genes
+        if topic == "sense":
+            p = P.Sense(tick, robot, 0, 0, np.zeros(self.s), np.zeros(2)).encode()
+            return p, 24, self.s + 2
+        if topic == "act":
+            return P.encode_act(tick, robot, P.LISTENING, 0.1, 0.2), 16, 2
+        if topic == "broadcast":
+            return P.encode_broadcast(tick, robot, 0, 1.0, np.zeros(g)), 16, 1 + g
+        if topic == "inbox":
+            k = int(self.rng.integers(1, 4))
+            p = P.Inbox(tick, robot, np.arange(k) % self.n, np.zeros(k, dtype=np.int64),
+                        np.ones(k), np.zeros((k, g))).encode()
+            return p, 24, 1 + g  # the first row's fitness and genome
+        if topic == "telemetry":
+            return P.Telemetry(robot, 0, 0, tick, 1.0, robot, 0).encode(), 24, 1
+        if topic == "state":
+            poses = np.zeros((self.n, 3))
+            food = np.ones((4, 2))
+            p = P.State(tick, np.zeros(self.n, dtype=np.uint8), poses, food).encode()
+            return p, 16 + self.n + (-self.n) % 8, 3 * self.n + 8
+        raise ValueError(topic)
+
+    def json_like(self, kind: P.Kind, tick: int) -> bytes:
+        """A JSON message that must be rejected (END: never a valid one)."""
+        r = self.rng
+        choice = int(r.integers(6))
+        body = json.dumps({"tick": "x", "malformed": "many", "sent": 3, "received": [1],
+                           "alive": None, "ticks": math.nan}).encode()
+        if choice == 0:
+            return P.HEADER.pack(P.VERSION + 1 + int(r.integers(200)), kind, 0, tick) + body
+        if choice == 1:
+            return P.HEADER.pack(P.VERSION, kind, 0, tick) + b"{\"ticks\": "
+        if choice == 2:
+            return P.HEADER.pack(P.VERSION, kind, 0, tick) + b"[1, 2, 3]"
+        if choice == 3:
+            return P.HEADER.pack(P.VERSION, kind, 0, tick) + bytes(r.integers(0, 256, 40,
+                                                                             dtype=np.uint8))
+        if choice == 4:
+            return P.HEADER.pack(P.VERSION, (kind % 9) + 1, 0, tick) + b"{}"
+        if kind == P.Kind.END:  # a valid header and a JSON object would be a real END
+            return P.HEADER.pack(P.VERSION, kind, 0, tick)[:5]
+        return P.HEADER.pack(P.VERSION, kind, 0, tick) + body  # well-formed, wrong types
+
+    def binary(self, topic: str, robot: int, tick: int) -> bytes:
+        r = self.rng
+        payload, offset, count = self.valid(topic, robot, tick)
+        choice = int(r.integers(8))
+        if choice == 0:
+            return bytes(r.integers(0, 256, int(r.integers(0, 300)), dtype=np.uint8))
+        if choice == 1:
+            return payload[:int(r.integers(0, len(payload)))]
+        if choice == 2:
+            extra = int(r.integers(1, 64)) if r.random() < 0.98 else 1 << 20
+            return payload + bytes(r.integers(0, 256, extra, dtype=np.uint8))
+        if choice == 3:
+            return bytes([(P.VERSION + int(r.integers(1, 255))) % 256]) + payload[1:]
+        if choice == 4:
+            return payload[:1] + bytes([int(r.integers(10, 256))]) + payload[2:]
+        if choice == 5:
+            return payload[:2] + struct.pack("<H", int(r.integers(0, 65536))) + payload[4:]
+        return with_floats(payload, offset, count, r)
+
+    def messages(self, keys: P.Keys, tick: int) -> Iterator[tuple[str, bytes]]:
+        """One round over every key of the run (ticks around the current one)."""
+        t = max(0, tick + int(self.rng.integers(-2, 4)))
+        for i in range(self.n):
+            for topic in ("sense", "act", "broadcast", "inbox", "telemetry"):
+                yield keys.robot(i, topic), self.binary(topic, i, t)
+        yield keys.robot("x7", "telemetry"), self.binary("telemetry", 1, t)
+        yield keys.robot(self.n + 5, "telemetry"), self.binary("telemetry", self.n + 5, t)
+        yield keys.state, self.binary("state", 0, t)
+        yield keys.end, self.json_like(P.Kind.END, t)
+        yield keys.progress, self.json_like(P.Kind.PROGRESS, t)
+        for name in ("world/world", "broker/broker", "robots/0-2", "robots/3-5", "junk/x"):
+            yield f"{keys.root}/stats/{name}", self.json_like(P.Kind.STATS, t)
+
+
+def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable[[], bool],
+          min_messages: int) -> int:
+    """Publish garbage until `done()` and at least `min_messages` are out; paced by the run's own
+    progress (a round per progress report seen). Returns the number published."""
+    keys = P.Keys(run_id)
+    session = open_session("client", [endpoint])
+    tick = [0]
+    advanced = threading.Event()
+
+    def on_progress(sample) -> None:
+        try:
+            t = P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1].get("tick")
+        except P.MalformedMessage:
+            return
+        if isinstance(t, int) and not isinstance(t, bool):
+            tick[0] = t
+            advanced.set()
+
+    garbage = Garbage(ROBOTS, genes, n_sensors, np.random.default_rng(1234))
+    sent = 0
+    try:
+        session.declare_subscriber(keys.progress, on_progress)
+        while not done():
+            for _ in range(4):
+                for key, payload in garbage.messages(keys, tick[0]):
+                    session.put(key, payload)
+                    sent += 1
+            session.delete(keys.broadcast(int(garbage.rng.integers(ROBOTS))))
+            if sent >= min_messages:
+                advanced.clear()
+                advanced.wait(1.0)  # enough sent: from now on one burst per progress report
+    finally:
+        session.close()
+    return sent
+
+
+def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
+    cfg = config_from_dict({
+        "run": {"robots": ROBOTS, "steps": STEPS, "seed": 5, "robots_per_process": PER_PROCESS,
+                "selection": "tournament", "record_every": 50},
+        "world": {"width": 500.0, "height": 400.0, "food": 40},
+        "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40},
+    })
+    conf = tmp_path / "c.toml"
+    conf.write_text(cfg.to_toml())
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarmevo", "run", "--mode", "distributed", "--config", str(conf),
+         "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        found: list[tuple[str, str]] = []
+        wait_for(lambda: bool(found.append(run_endpoint(out)) or found[-1]), 60, "the router")
+        endpoint, run_id = found[-1]
+        wait_for(lambda: listening(endpoint), 60, "the router to listen")
+        sent = flood(endpoint, run_id, genome_length("foraging"), P.n_sensors("foraging"),
+                     lambda: proc.poll() is not None, min_messages=3000)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    assert sent >= 3000
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] and summary["ticks"] == STEPS and summary["records_complete"]
+    assert summary["exit_codes"] == {}
+    assert summary["malformed"] > 1000 and summary["foreign"] >= 0
+    assert summary["generations_complete"] >= 5
+    for log in (out / "logs").iterdir():
+        text = log.read_text(errors="replace")
+        assert "Traceback" not in text and "rror" not in text, (log.name, text[-2000:])
+    lines = (out / "generations.csv").read_text().splitlines()
+    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard"
+    assert len(lines) - 1 == summary["generation_rows"] > 5 * ROBOTS
+    seen: dict[int, int] = {}
+    for line in lines[1:]:
+        robot, gen, start, end, fitness, parent, heard = line.split(",")
+        r = int(robot)
+        assert 0 <= r < ROBOTS and 0 <= int(parent) < ROBOTS and int(heard) >= 0
+        assert int(gen) == seen.get(r, -1) + 1  # no row injected, none skipped
+        seen[r] = int(gen)
+        assert 0 <= int(start) <= int(end) < STEPS and math.isfinite(float(fitness))
+    assert not processes_mentioning(str(out))
