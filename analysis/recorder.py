@@ -19,7 +19,7 @@ import zenoh
 from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic
 from comms import protocol as P
 from comms import runfile
-from comms.session import Mailbox, is_put, open_session
+from comms.session import Mailbox, is_put
 
 STATS_WAIT_S = 5.0
 _NONE = np.zeros(0, dtype=np.int64)
@@ -215,11 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     p = runfile.node_parser("python -m analysis.recorder", "The recorder node.")
     p.add_argument("--out", type=Path, required=True, help="the run directory")
     args: argparse.Namespace = p.parse_args(argv)
-    runfile.exit_on_sigterm()
-    doc = runfile.load(args.config)
-    keys = P.Keys(args.run_id)
     args.out.mkdir(parents=True, exist_ok=True)
-    session = open_session("client", args.connect, config_file=args.zenoh_config)
+    doc, keys, session = runfile.join(args)
     start = time.perf_counter()
     node = None
     try:

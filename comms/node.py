@@ -18,7 +18,7 @@ from comms import protocol as P
 from comms import runfile, streams
 from comms.broker import Broker
 from comms.config import CommsConfig
-from comms.session import Mailbox, is_put, open_session, publisher
+from comms.session import Mailbox, is_put, publisher
 
 
 def genome_length(task: str) -> int:
@@ -217,10 +217,7 @@ class BrokerNode:
 
 def main(argv: list[str] | None = None) -> int:
     args = runfile.node_parser("python -m comms", "The comms broker node.").parse_args(argv)
-    runfile.exit_on_sigterm()
-    doc = runfile.load(args.config)
-    keys = P.Keys(args.run_id)
-    session = open_session("client", args.connect, config_file=args.zenoh_config)
+    doc, keys, session = runfile.join(args)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:

@@ -27,6 +27,21 @@ def load(path: Path) -> dict[str, Any]:
     return doc
 
 
+def join(args: argparse.Namespace, listen: list[str] = ()) -> tuple[dict[str, Any], Any, Any]:
+    """What every node does first: SIGTERM -> SystemExit, read the config, open the session
+    (a client of the run's router, or the router itself when `listen` is given).
+    Returns (config dict, protocol.Keys, zenoh session); close the session in `finally`."""
+    from comms.protocol import Keys
+    from comms.session import open_session
+
+    exit_on_sigterm()
+    doc = load(args.config)
+    keys = Keys(args.run_id)
+    session = open_session("router" if listen else "client", args.connect, listen,
+                           config_file=args.zenoh_config)
+    return doc, keys, session
+
+
 def exit_on_sigterm() -> None:
     """Turn SIGTERM into SystemExit so `finally` blocks close the zenoh session."""
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))

@@ -17,7 +17,7 @@ import zenoh
 
 from comms import protocol as P
 from comms import runfile, streams
-from comms.session import Mailbox, is_put, open_session, publisher
+from comms.session import Mailbox, is_put, publisher
 from robot.config import RobotConfig
 from robot.medea import RobotBatch
 
@@ -203,10 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         ids = parse_ids(args.ids)
     except ValueError as e:
         p.error(str(e))
-    runfile.exit_on_sigterm()
-    doc = runfile.load(args.config)
-    keys = P.Keys(args.run_id)
-    session = open_session("client", args.connect, config_file=args.zenoh_config)
+    doc, keys, session = runfile.join(args)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:

@@ -18,7 +18,7 @@ import zenoh
 
 from comms import protocol as P
 from comms import runfile, streams
-from comms.session import Mailbox, is_put, open_session, publisher
+from comms.session import Mailbox, is_put, publisher
 from world.config import WorldConfig
 from world.core import World
 
@@ -252,11 +252,7 @@ def serve(argv: list[str] | None, make_guests=None) -> int:
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="act as the run's zenoh router, listening here (e.g. tcp/127.0.0.1:7447)")
     args = parser.parse_args(argv)
-    runfile.exit_on_sigterm()
-    doc = runfile.load(args.config)
-    keys = P.Keys(args.run_id)
-    mode = "router" if args.listen else "client"
-    session = open_session(mode, args.connect, args.listen, config_file=args.zenoh_config)
+    doc, keys, session = runfile.join(args, args.listen)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
