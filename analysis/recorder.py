@@ -19,7 +19,7 @@ import zenoh
 from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic
 from comms import protocol as P
 from comms import runfile
-from comms.session import Mailbox, is_put
+from comms.session import Mailbox, is_put, router_lost
 
 STATS_WAIT_S = 5.0
 _NONE = np.zeros(0, dtype=np.int64)
@@ -242,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
                 break
             if stop_at is not None and time.monotonic() > stop_at:
                 break
+            if item is None and node.end is None and router_lost(session):
+                node.world_gone = True
             if node.world_gone and node.end is None:
                 print("recorder: the world went away before the end of the run", file=sys.stderr)
                 break

@@ -18,7 +18,7 @@ from comms import protocol as P
 from comms import runfile, streams
 from comms.broker import Broker
 from comms.config import CommsConfig
-from comms.session import Mailbox, is_put, publisher
+from comms.session import Mailbox, is_put, publisher, router_lost
 
 
 def genome_length(task: str) -> int:
@@ -228,6 +228,8 @@ def main(argv: list[str] | None = None) -> int:
             while not node.done:
                 if not mailbox.lock.wait(0.05):
                     node.poll()
+                    if router_lost(session):
+                        node.world_gone = True
                 if node.ended and end_wait is None:
                     end_wait = time.monotonic() + 10.0
                 if end_wait is not None and time.monotonic() > end_wait:

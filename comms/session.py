@@ -128,5 +128,11 @@ def publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
     return session.declare_publisher(key, congestion_control=BLOCK)
 
 
+def router_lost(session: zenoh.Session) -> bool:
+    """True when a client session has no router any more (e.g. the world hosting it died):
+    liveliness DELETEs cannot arrive then, so nodes poll this while they wait."""
+    return not list(session.info.routers_zid())
+
+
 def is_put(kind: zenoh.SampleKind) -> bool:
     return kind == zenoh.SampleKind.PUT

@@ -17,7 +17,7 @@ import zenoh
 
 from comms import protocol as P
 from comms import runfile, streams
-from comms.session import Mailbox, is_put, publisher
+from comms.session import Mailbox, is_put, publisher, router_lost
 from robot.config import RobotConfig
 from robot.medea import RobotBatch
 
@@ -210,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
             node = RobotNode(session, keys, doc, mailbox, ids)
             mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
-                mailbox.lock.wait(0.5)
+                if not mailbox.lock.wait(0.5) and router_lost(session):
+                    node.world_gone = True
             if node.ended:
                 node.stats_pub.put(P.encode_json(P.Kind.STATS, max(0, node.last_tick),
                                                  node.stats()))

@@ -1,0 +1,77 @@
+"""Faults survived by the nodes themselves (no launcher in between): real processes, loopback."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from comms.session import free_port
+from swarmevo.config import config_from_dict
+
+
+def wait_for(condition, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def node(module, conf, endpoint, run_id, log, *extra, listen=False):
+    where = ["--listen", endpoint] if listen else ["--connect", endpoint]
+    return subprocess.Popen([sys.executable, "-m", module, "--config", str(conf), "--run-id",
+                             run_id, *where, *extra], stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def test_world_killed_every_other_node_exits_cleanly(tmp_path):
+    cfg = config_from_dict({"run": {"robots": 4, "steps": 100_000, "broker_in": "separate",
+                                    "record": False},
+                            "world": {"width": 400.0, "height": 300.0, "food": 20},
+                            "robot": {"evaluation_ticks": 100, "evaluation_jitter": 10,
+                                      "listening_ticks": 10}})
+    conf = tmp_path / "config.toml"
+    conf.write_text(cfg.to_toml())
+    endpoint, run_id = f"tcp/127.0.0.1:{free_port()}", "faults"
+    log = open(tmp_path / "log.txt", "wb")
+    procs = []
+    try:
+        world = node("world", conf, endpoint, run_id, log, listen=True)
+        procs.append(world)
+        wait_for(lambda: _listening(endpoint), 60, "the world's router")
+        others = [node("analysis.recorder", conf, endpoint, run_id, log, "--out",
+                       str(tmp_path / "run")),
+                  node("comms", conf, endpoint, run_id, log),
+                  node("robot", conf, endpoint, run_id, log, "--ids", "0-1"),
+                  node("robot", conf, endpoint, run_id, log, "--ids", "2-3")]
+        procs += others
+        csv = tmp_path / "run" / "generations.csv"
+        wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 4, 60,
+                 "the first generations")
+        assert all(p.poll() is None for p in procs)
+        os.kill(world.pid, signal.SIGKILL)
+        wait_for(lambda: all(p.poll() is not None for p in others), 15,
+                 "robots, broker and recorder to notice the world is gone")
+        codes = [p.returncode for p in others]
+        assert codes[1:] == [0, 0, 0], codes
+        assert codes[0] == 1  # the recorder: records incomplete
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+        log.close()
+    lines = (tmp_path / "run" / "generations.csv").read_text().splitlines()
+    assert lines[0].startswith("robot,") and all(ln.count(",") == 6 for ln in lines)
+
+
+def _listening(endpoint: str) -> bool:
+    import socket
+
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    try:
+        with socket.create_connection((host, int(port)), timeout=0.2):
+            return True
+    except OSError:
+        return False
