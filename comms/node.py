@@ -42,7 +42,7 @@ class BrokerNode:
         self.pending: dict[int, dict[int, bytes]] = {}
         self.poses: dict[int, np.ndarray] = {}
         self.flags: dict[int, np.ndarray] = {}
-        self.next_tick = 0
+        self.next_tick: int | None = None
         self.missing = self.malformed = self.foreign = 0
         self.sent = {"inbox": 0}
         self.received = {"broadcast": 0, "state": 0}
@@ -79,7 +79,7 @@ class BrokerNode:
         """Kept raw until its tick is routed; decoded then, all senders at once."""
         self.received["broadcast"] += 1
         tick = P.peek_tick(payload)
-        if self.lockstep and tick < self.next_tick:
+        if self.lockstep and tick < (self.next_tick or 0):
             return
         slot = self.pending.setdefault(tick if self.lockstep else 0, {})
         old = slot.get(rid)
@@ -136,6 +136,8 @@ class BrokerNode:
             self.malformed += 1
             return
         self.received["state"] += 1
+        if self.next_tick is None:  # routing starts at the first tick seen (a restarted broker)
+            self.next_tick = s.tick
         self.poses[s.tick] = s.poses[:, :2].copy()
         if s.tick >= 1:
             self.flags[s.tick - 1] = s.flags
@@ -199,11 +201,11 @@ class BrokerNode:
         return pub
 
     def caught_up(self, ticks: int) -> bool:
-        return not self.lockstep or self.next_tick >= ticks
+        return not self.lockstep or (self.next_tick or 0) >= ticks
 
     @property
     def done(self) -> bool:
-        return self.world_gone or (self.ended and (not self.lockstep or self.next_tick >= self.steps))
+        return self.world_gone or (self.ended and (not self.lockstep or (self.next_tick or 0) >= self.steps))
 
     def stats(self) -> dict:
         c = self.core
@@ -212,7 +214,7 @@ class BrokerNode:
                 "foreign": self.foreign, "sent": self.sent, "received": self.received}
 
     def finish(self) -> None:
-        self.stats_pub.put(P.encode_json(P.Kind.STATS, self.next_tick, self.stats()))
+        self.stats_pub.put(P.encode_json(P.Kind.STATS, self.next_tick or 0, self.stats()))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -42,6 +42,7 @@ LISTENING = 2      # it was listening at the previous tick (expects an INBOX for
 BROADCAST_SENT = 4  # it broadcast at the previous tick
 GENERATION_DONE = 8  # it finished a generation at the previous tick (sent TELEMETRY)
 ALIVE = 16         # its liveliness token is present
+BROKER_UP = 32     # the world sees a broker: a robot listening at t - 1 waits for INBOX(t - 1)
 
 
 def n_sensors(task: str) -> int:

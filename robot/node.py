@@ -21,7 +21,7 @@ from comms.session import Mailbox, is_put, publisher, router_lost
 from robot.config import RobotConfig
 from robot.medea import RobotBatch
 
-NEED_INBOX = P.ACT_RECEIVED | P.LISTENING
+NEED_INBOX = P.ACT_RECEIVED | P.LISTENING | P.BROKER_UP
 
 
 def parse_ids(text: str) -> list[int]:
@@ -57,6 +57,7 @@ class RobotNode:
         self.received = {"sense": 0, "inbox": 0}
         self.ended = self.world_gone = False
         self.last_tick = -1
+        self.dropped_ticks = 0
         self.act_pubs = [publisher(session, keys.act(r)) for r in ids]
         self.broadcast_pubs = [publisher(session, keys.broadcast(r)) for r in ids]
         self.telemetry_pubs = [publisher(session, keys.telemetry(r)) for r in ids]
@@ -141,7 +142,15 @@ class RobotNode:
             if self.lockstep:
                 inbox = self.inboxes.get(t - 1, {})
                 if any(f[5] & NEED_INBOX == NEED_INBOX and f[4] not in inbox for f in senses):
-                    return
+                    if t == max(complete):
+                        return
+                    # The world moved on without our command for t (a broker that died
+                    # before sending INBOX(t - 1)): drop t, act on the newer tick.
+                    self.dropped_ticks += 1
+                    self.inboxes.pop(t - 1, None)
+                    del self.senses[t]
+                    del self._missing[t]
+                    continue
                 if inbox:
                     self._receive([inbox[r] for r in self.ids if r in inbox])
                 self.inboxes.pop(t - 1, None)
@@ -191,6 +200,7 @@ class RobotNode:
     def stats(self) -> dict:
         return {"role": "robots", "ids": [self.ids[0], self.ids[-1]], "robots": len(self.ids),
                 "last_tick": self.last_tick, "rejected": self.batch.rejected,
+                "dropped_ticks": self.dropped_ticks,
                 "malformed": self.malformed, "foreign": self.foreign,
                 "sent": self.sent, "received": self.received}
 

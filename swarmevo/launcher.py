@@ -46,7 +46,9 @@ class Launch:
     out: Path
     run_id: str = field(default_factory=lambda: secrets.token_hex(6))
     zenoh_config: Path | None = None
+    endpoint: str = ""
     children: list[Child] = field(default_factory=list)
+    restarts: dict[str, int] = field(default_factory=dict)
 
     def spawn(self, role: str, name: str, module: str, endpoint: str, *extra: str) -> Child:
         log = self.out / "logs" / f"{name}.log"
@@ -106,7 +108,7 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     write_text_atomic(out / "config.toml", config.to_toml())
     launch = Launch(config, out, zenoh_config=zenoh_config)
     run = config.run
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = launch.endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = P.Keys(launch.run_id)
     latest: dict[str, Any] = {}
 
@@ -181,15 +183,23 @@ def _raise_interrupt(*_: Any) -> None:
 def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
     """Wait for the world and the recorder to finish; the reason the run failed, or None.
 
-    A robot process that dies is reported, not fatal (the world skips it). A recorder that dies
-    does not stop the run either, but leaves it incomplete."""
+    A robot process that dies is reported, not fatal (the world skips it). A separate broker
+    that dies is started again (robots evolve alone meanwhile). A recorder that dies does not
+    stop the run either, but leaves it incomplete."""
     recorder_deadline: float | None = None
+    handled: set[int] = set()
     while True:
         launch.poll()
-        for c in launch.children:
-            if c.returncode not in (None, 0) and c.role in ("world", "broker"):
-                return f"{c.name} exited with status {c.returncode}"
         world = next(c for c in launch.children if c.role == "world")
+        for c in list(launch.children):
+            if c.returncode in (None, 0) or id(c) in handled:
+                continue
+            handled.add(id(c))
+            if c.role == "broker" and world.returncode is None:
+                n = launch.restarts["broker"] = launch.restarts.get("broker", 0) + 1
+                launch.spawn("broker", f"broker-restart-{n}", "comms", launch.endpoint)
+            elif c.role in ("world", "broker"):
+                return f"{c.name} exited with status {c.returncode}"
         recorder = next(c for c in launch.children if c.role == "recorder")
         if world.returncode == 0:
             if recorder.returncode not in (None, 0):
@@ -217,6 +227,7 @@ def _finish_summary(launch: Launch, failure: str | None, wall: float) -> None:
     summary["broker_in"] = launch.config.run.broker_in
     summary["robots_per_process"] = launch.config.run.robots_per_process
     summary["launcher_wall_s"] = wall
+    summary["restarts"] = launch.restarts
     summary["exit_codes"] = {c.name: c.returncode for c in launch.children
                              if c.returncode not in (0, None)}
     if failure is None and not summary.get("records_complete"):

@@ -166,3 +166,31 @@ def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
                            "--check-footers", "false", str(out / "recording.rrd")],
                           capture_output=True).returncode == 0
     assert not processes_mentioning(str(out))
+
+
+def test_broker_killed_is_restarted_and_robots_evolve_meanwhile(tmp_path):
+    out = tmp_path / "run"
+    conf = tmp_path / "c.toml"
+    conf.write_text(small(steps=5000, broker_in="separate").to_toml())
+    proc = subprocess.Popen([sys.executable, "-m", "swarmevo", "run", "--out", str(out),
+                             "--quiet", "--config", str(conf)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        wait_for(lambda: rows(out) >= 10, 120, "the first generations")
+        broker = [p for p in processes_mentioning(str(out)) if " -m comms " in
+                  Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
+        assert len(broker) == 1
+        os.kill(broker[0], signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=240)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] and summary["ticks"] == 5000
+    assert summary["restarts"] == {"broker": 1}
+    assert summary["processes"]["broker"] == 2
+    assert summary["deliveries"] > 0  # counted by the restarted broker: deliveries resumed
+    assert summary["robots_lost"] == {}
+    table = [ln.split(",") for ln in (out / "generations.csv").read_text().splitlines()[1:]]
+    assert max(int(r[3]) for r in table) > 4000  # robots kept finishing generations
+    assert not processes_mentioning(str(out))

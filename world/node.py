@@ -155,7 +155,10 @@ class WorldNode:
 
     def _flags(self, received: np.ndarray) -> np.ndarray:
         f = np.where(received, self._act_flags | P.ACT_RECEIVED, 0).astype(np.uint8)
-        return f | np.where(self.alive, P.ALIVE, 0).astype(np.uint8)
+        f |= np.where(self.alive, P.ALIVE, 0).astype(np.uint8)
+        if not self.needs_broker or "broker" in self.others:
+            f |= P.BROKER_UP
+        return f
 
     def _publish_tick(self, flags: np.ndarray, senses: bool = True) -> None:
         """Encode under the lock, publish outside it (callbacks keep running meanwhile)."""
