@@ -42,6 +42,8 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--deadline-s", type=float, metavar="S", help="lockstep deadline per tick")
     p.add_argument("--robots-per-process", type=int, metavar="K")
     p.add_argument("--broker-in", choices=("world", "separate"))
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE.json5",
+                   help="a zenoh config for every session (endpoints, TLS, access control)")
     return p
 
 
@@ -72,11 +74,16 @@ def cmd_run(argv: list[str]) -> int:
         print(f"swarmevo run: --out {out} exists and is not empty; allowed: a new or empty "
               "directory (or pass --force)", file=sys.stderr)
         return 2
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        print(f"swarmevo run: --zenoh-config: no such file {args.zenoh_config}; allowed: a zenoh "
+              "JSON5 config file", file=sys.stderr)
+        return 2
     from swarmevo.launcher import RunFailed
     from swarmevo.runner import run
 
     try:
-        summary = run(config, out, progress=None if not args.quiet else False)
+        summary = run(config, out, progress=None if not args.quiet else False,
+                      zenoh_config=args.zenoh_config)
     except RunFailed as e:
         print(f"swarmevo run: {e}", file=sys.stderr)
         return 1

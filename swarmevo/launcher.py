@@ -56,6 +56,8 @@ class Launch:
                "--run-id", self.run_id, *(["--connect", endpoint] if endpoint else []), *extra]
         if self.zenoh_config:
             cmd += ["--zenoh-config", str(self.zenoh_config)]
+        with open(self.out / "logs" / "commands.txt", "a", encoding="utf-8") as f:
+            f.write(" ".join(cmd) + "\n")
         with open(log, "wb") as f:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
                                     start_new_session=True)

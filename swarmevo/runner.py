@@ -6,12 +6,15 @@ from typing import Any
 from swarmevo.config import Config
 
 
-def run(config: Config, out: Path, progress: bool | None = False) -> dict[str, Any]:
-    """Perform one run into the run directory `out` (summary.json is written last)."""
+def run(config: Config, out: Path, progress: bool | None = False,
+        zenoh_config: Path | None = None) -> dict[str, Any]:
+    """Perform one run into the run directory `out` (summary.json is written last).
+    `zenoh_config`: a zenoh JSON5 file every session of a distributed run uses instead of the
+    built-in loopback-only settings."""
     if config.run.mode == "inline":
         from swarmevo.inline import run_inline
 
         return run_inline(config, out, progress)
     from swarmevo.launcher import run_distributed
 
-    return run_distributed(config, out, progress)
+    return run_distributed(config, out, progress, zenoh_config)

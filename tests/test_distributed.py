@@ -194,3 +194,22 @@ def test_broker_killed_is_restarted_and_robots_evolve_meanwhile(tmp_path):
     table = [ln.split(",") for ln in (out / "generations.csv").read_text().splitlines()[1:]]
     assert max(int(r[3]) for r in table) > 4000  # robots kept finishing generations
     assert not processes_mentioning(str(out))
+
+
+def test_a_users_zenoh_config_is_passed_to_every_session(tmp_path):
+    conf = tmp_path / "zenoh.json5"
+    conf.write_text('{ scouting: { multicast: { enabled: false }, gossip: { enabled: false } },'
+                    ' transport: { unicast: { max_links: 1 } } }')
+    summary = run_distributed(small(steps=300, robots=4, per_process=2), tmp_path / "run",
+                              zenoh_config=conf)
+    assert summary["ok"] and summary["ticks"] == 300
+    logs = (tmp_path / "run" / "logs" / "world.log").read_text()
+    assert "Traceback" not in logs
+    commands = (tmp_path / "run" / "logs" / "commands.txt").read_text().splitlines()
+    assert len(commands) == 4  # world, recorder, 2 robot processes
+    assert all(f"--zenoh-config {conf}" in c for c in commands)
+    bad = subprocess.run([sys.executable, "-m", "swarmevo", "run", "--zenoh-config",
+                          str(tmp_path / "missing.json5"), "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True, cwd=tmp_path)
+    assert bad.returncode == 2 and "--zenoh-config" in bad.stderr
+    assert not (tmp_path / "x").exists()
