@@ -16,7 +16,12 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic
+from analysis.records import (
+    GENERATION_COLUMNS,
+    GenerationsWriter,
+    SwarmFitness,
+    write_json_atomic,
+)
 from comms import protocol as P
 from comms import runfile
 from comms.session import Mailbox, is_put, router_lost
@@ -35,7 +40,9 @@ class RecorderNode:
         self.lockstep = run.get("clock", "lockstep") == "lockstep"
         self.observer = observer
         self.foraging = run["task"] == "foraging"
-        self.writer = GenerationsWriter(self.out / "generations.csv")
+        self.incarnations = bool(run.get("restart_robots", False))
+        columns = GENERATION_COLUMNS + (("incarnation",) if self.incarnations else ())
+        self.writer = GenerationsWriter(self.out / "generations.csv", columns)
         self.swarm = SwarmFitness(self.n)
         self.rows: dict[int, dict[int, P.Telemetry]] = {}
         self.expected: dict[int, set[int]] = {}
@@ -128,14 +135,15 @@ class RecorderNode:
         accepted = []
         for r in records:  # a row out of its robot's sequence is garbage: never written
             try:
-                self.swarm.add(r.robot, r.generation, r.fitness)
+                self.swarm.add(r.robot, r.generation, r.fitness, r.incarnation)
             except ValueError:
                 self.malformed += 1
                 continue
             accepted.append(r)
         if not accepted:
             return
-        self.writer.write([r.row() for r in accepted])
+        self.writer.write([r.row() + ((r.incarnation,) if self.incarnations else ())
+                           for r in accepted])
         for r in accepted:
             if self.observer is not None:
                 self.observer.generation(r.robot, r.generation, r.end_tick, r.fitness)
@@ -181,6 +189,7 @@ class RecorderNode:
             "late": end.get("late"), "stale": end.get("stale"),
             "malformed": malformed, "foreign": foreign,
             "robots_lost": end.get("robots_lost", {}),
+            "robots_rejoined": end.get("robots_rejoined", {}),
             "food_collected": end.get("food_collected"),
             "records_complete": self.complete,
             "stats_from": sorted(self.stats),

@@ -45,10 +45,21 @@ class SwarmFitness:
         self.n = n_robots
         self._by_robot: list[list[float]] = [[] for _ in range(n_robots)]
 
-    def add(self, robot: int, generation: int, fitness: float) -> None:
+    def add(self, robot: int, generation: int, fitness: float, incarnation: int = 0) -> None:
+        """A restarted robot (a higher incarnation) starts again at generation 0; its series
+        goes on where the previous incarnation's ended."""
         series = self._by_robot[robot]
-        if generation != len(series):
-            raise ValueError(f"robot {robot}: generation {generation} after {len(series)}")
+        if not hasattr(self, "_incarnation"):
+            self._incarnation = [0] * self.n
+            self._offset = [0] * self.n
+        if incarnation > self._incarnation[robot]:
+            self._incarnation[robot] = incarnation
+            self._offset[robot] = len(series)
+        elif incarnation < self._incarnation[robot]:
+            raise ValueError(f"robot {robot}: incarnation {incarnation} after a later one")
+        if generation != len(series) - self._offset[robot]:
+            raise ValueError(f"robot {robot}: generation {generation} after "
+                             f"{len(series) - self._offset[robot]}")
         series.append(fitness)
 
     @property

@@ -1,12 +1,13 @@
 """Random streams of a run, all derived from the one run seed (part of the run contract).
 
-world: SeedSequence(seed, spawn_key=(0,)), broker: (1,), robot i: (2, i). A robot process on
-any host derives its own generator from the run seed and its id alone.
+world: SeedSequence(seed, spawn_key=(0,)), broker: (1,), robot i: (2, i); robot i restarted as
+incarnation k > 0: (3, i, k). A robot process on any host derives its own generator from the run
+seed, its id and its incarnation alone.
 """
 
 import numpy as np
 
-WORLD, BROKER, ROBOTS = 0, 1, 2
+WORLD, BROKER, ROBOTS, RESTARTED = 0, 1, 2, 3
 
 
 def generator(seed: int, *key: int) -> np.random.Generator:
@@ -22,5 +23,7 @@ def broker_rng(seed: int) -> np.random.Generator:
     return generator(seed, BROKER)
 
 
-def robot_rng(seed: int, robot: int) -> np.random.Generator:
+def robot_rng(seed: int, robot: int, incarnation: int = 0) -> np.random.Generator:
+    if incarnation:
+        return generator(seed, RESTARTED, robot, incarnation)
     return generator(seed, ROBOTS, robot)

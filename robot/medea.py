@@ -142,6 +142,7 @@ class RobotBatch:
         self.fitness = np.zeros(k)
         self.generation = np.zeros(k, dtype=np.int64)
         self.start_tick = np.zeros(k, dtype=np.int64)
+        self._started = False
         self.evaluating = np.ones(k, dtype=np.bool_)
         self.credited = np.zeros(k, dtype=np.bool_)
         self.previous = np.zeros((k, 2))
@@ -182,6 +183,9 @@ class RobotBatch:
              collected: np.ndarray) -> list[GenerationRecord]:
         """One tick for the batch; commands land in `self.actions`, the broadcasting set is
         `self.evaluating` (with `generation`, `fitness`, `genomes`). Returns finished generations."""
+        if not self._started:  # a robot that joins a run late starts its first generation now
+            self.start_tick[:] = tick
+            self._started = True
         fitness.credit(self.fitness, self.credited, sensors, odometry, collected, self.task,
                        min(8, self.n_sensors))
         finished: list[GenerationRecord] = []

@@ -37,7 +37,7 @@ def parse_ids(text: str) -> list[int]:
 
 class RobotNode:
     def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 ids: list[int]) -> None:
+                 ids: list[int], incarnation: int = 0) -> None:
         run = doc["run"]
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.ids = ids
@@ -48,7 +48,8 @@ class RobotNode:
         seed = int(run["seed"])
         self.batch = RobotBatch(ids, P.n_sensors(run["task"]), run["task"], run["selection"],
                                 RobotConfig(**doc["robot"]),
-                                [streams.robot_rng(seed, i) for i in ids], n)
+                                [streams.robot_rng(seed, i, incarnation) for i in ids], n)
+        self.incarnation = incarnation
         self.local = {r: i for i, r in enumerate(ids)}
         self.senses: dict[int, list[tuple | None]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
@@ -180,7 +181,7 @@ class RobotNode:
         done = set()
         for r in finished:
             i = self.local[r.robot]
-            self.telemetry_pubs[i].put(P.Telemetry(*r).encode())
+            self.telemetry_pubs[i].put(P.Telemetry(*r, incarnation=self.incarnation).encode())
             done.add(i)
         self.sent["telemetry"] += len(finished)
         actions = b.actions.tolist()
@@ -208,6 +209,8 @@ class RobotNode:
 def main(argv: list[str] | None = None) -> int:
     p = runfile.node_parser("python -m robot", "Robot node: hosts one or more robots.")
     p.add_argument("--ids", default="0", help="robot ids to host, e.g. 0-9 (default 0)")
+    p.add_argument("--incarnation", type=int, default=0,
+                   help="0 for the run's first robots; k > 0 for the k-th restart (a fresh genome)")
     args = p.parse_args(argv)
     try:
         ids = parse_ids(args.ids)
@@ -217,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            node = RobotNode(session, keys, doc, mailbox, ids)
+            node = RobotNode(session, keys, doc, mailbox, ids, args.incarnation)
             mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
                 if not mailbox.lock.wait(0.5) and router_lost(session):

@@ -42,6 +42,8 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--deadline-s", type=float, metavar="S", help="lockstep deadline per tick")
     p.add_argument("--robots-per-process", type=int, metavar="K")
     p.add_argument("--broker-in", choices=("world", "separate"))
+    p.add_argument("--restart-robots", action="store_true",
+                   help="start a robot process again when it dies (a new incarnation)")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE.json5",
                    help="a zenoh config for every session (endpoints, TLS, access control)")
     return p
@@ -53,7 +55,8 @@ SHORTHANDS = {"mode": "run.mode", "task": "run.task", "selection": "run.selectio
               "tick_hz": "run.tick_hz", "deadline_s": "run.deadline_s",
               "robots_per_process": "run.robots_per_process", "broker_in": "run.broker_in"}
 SWITCHES = {"no_record": ("run.record", False), "record_rays": ("run.record_rays", True),
-            "record_live": ("run.record_live", True)}
+            "record_live": ("run.record_live", True),
+            "restart_robots": ("run.restart_robots", True)}
 
 
 def cmd_run(argv: list[str]) -> int:

@@ -200,6 +200,12 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
             if c.role == "broker" and world.returncode is None:
                 n = launch.restarts["broker"] = launch.restarts.get("broker", 0) + 1
                 launch.spawn("broker", f"broker-restart-{n}", "comms", launch.endpoint)
+            elif c.role == "robot" and world.returncode is None and \
+                    launch.config.run.restart_robots:
+                group = c.name.split("#")[0]
+                n = launch.restarts[group] = launch.restarts.get(group, 0) + 1
+                launch.spawn("robot", f"{group}#{n}", "robot", launch.endpoint,
+                             "--ids", group.removeprefix("robots-"), "--incarnation", str(n))
             elif c.role in ("world", "broker"):
                 return f"{c.name} exited with status {c.returncode}"
         recorder = next(c for c in launch.children if c.role == "recorder")

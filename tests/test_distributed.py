@@ -213,3 +213,26 @@ def test_a_users_zenoh_config_is_passed_to_every_session(tmp_path):
                          capture_output=True, text=True, cwd=tmp_path)
     assert bad.returncode == 2 and "--zenoh-config" in bad.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_restart_robots_gives_a_new_incarnation(tmp_path):
+    proc, out = launch_cli(tmp_path, "--restart-robots")
+    try:
+        wait_for(lambda: rows(out) >= 3, 120, "the first generations")
+        victims = [p for p in processes_mentioning(str(out)) if "--ids 3-3" in
+                   Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
+        os.kill(victims[0], signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=180)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] and summary["restarts"] == {"robots-3-3": 1}
+    lost, back = summary["robots_lost"]["3"], summary["robots_rejoined"]["3"]
+    assert 0 < lost <= back < 4000
+    lines = (out / "generations.csv").read_text().splitlines()
+    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,incarnation"
+    table = [list(map(float, ln.split(","))) for ln in lines[1:]]
+    reborn = [r for r in table if r[0] == 3 and r[7] == 1]
+    assert reborn and reborn[0][1] == 0 and reborn[0][2] >= back
+    assert all(r[7] == 0 for r in table if r[0] != 3)

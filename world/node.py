@@ -54,6 +54,7 @@ class WorldNode:
         self.alive = np.zeros(self.n, dtype=bool)
         self.others: set[str] = set()
         self.lost: dict[int, int] = {}
+        self.rejoined: dict[int, int] = {}
         self.tick = 0
         self.late = self.stale = self.malformed = self.foreign = 0
         self.sent: dict[str, int] = {"sense": 0, "state": 0}
@@ -125,6 +126,8 @@ class WorldNode:
         if 0 <= rid < self.n:
             if self.alive[rid] and not alive:
                 self.lost[rid] = self.tick
+            elif alive and not self.alive[rid] and rid in self.lost:
+                self.rejoined[rid] = self.tick
             self.alive[rid] = alive
             self._recount()
             self.lock.notify_all()
@@ -212,6 +215,7 @@ class WorldNode:
         return {"ticks": self.steps, "wall_s": wall, "ticks_per_s": self.steps / wall,
                 "clock": self.clock, "late": self.late, "stale": self.stale,
                 "robots_lost": {str(k): v for k, v in sorted(self.lost.items())},
+                "robots_rejoined": {str(k): v for k, v in sorted(self.rejoined.items())},
                 "robots_alive_at_end": int(self.alive.sum()),
                 "food_collected": int(self.world.collected_total)}
 
