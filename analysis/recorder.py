@@ -22,8 +22,8 @@ from analysis.records import (
     SwarmFitness,
     write_json_atomic,
 )
+from comms import auth, runfile
 from comms import protocol as P
-from comms import runfile
 from comms.session import Mailbox, is_put, router_lost
 
 STATS_WAIT_S = 5.0
@@ -32,7 +32,7 @@ _NONE = np.zeros(0, dtype=np.int64)
 
 class RecorderNode:
     def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 out: Path, observer: Any = None) -> None:
+                 out: Path, observer: Any = None, signing: auth.Keys | None = None) -> None:
         run = doc["run"]
         self.keys, self.out = keys, Path(out)
         self.n = int(run["robots"])
@@ -54,7 +54,9 @@ class RecorderNode:
         self.world_gone = False
         self.malformed = self.foreign = 0
         self.received = {"telemetry": 0, "state": 0}
-        self.subs = [mailbox.subscribe(session, keys.telemetry("*"), "telemetry"),
+        self.signing = signing
+        self.subs = [mailbox.subscribe(session, keys.telemetry("*"), "telemetry",
+                                       self._authentic if signing else None),
                      mailbox.subscribe(session, keys.state, "state"),
                      mailbox.subscribe(session, keys.end, "end"),
                      mailbox.subscribe(session, keys.stats_all, "stats"),
@@ -63,7 +65,20 @@ class RecorderNode:
         if observer is not None:
             self.subs.append(mailbox.subscribe(session, keys.inbox("*"), "inbox"))
 
+    def _authentic(self, key: str, payload: bytes, tag: bytes | None) -> bool:
+        """Runs in zenoh's thread: only reads the keys."""
+        try:
+            robot = self.keys.robot_id(key)
+        except P.MalformedMessage:
+            return False
+        return tag is not None and 0 <= robot < self.n and auth.verify(self.signing(robot),
+                                                                       payload, tag)
+
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
+        if tag == "rejected":
+            self.received["telemetry"] += 1
+            self.foreign += 1
+            return
         try:
             if tag == "telemetry":
                 self._on_telemetry(key, P.Telemetry.decode(payload))
@@ -238,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
 
             observer = open_recording(doc, args.config.read_text(),
                                       walls(WorldConfig(**doc["world"])), args.out)
-        node = RecorderNode(session, keys, doc, mailbox, args.out, observer)
+        node = RecorderNode(session, keys, doc, mailbox, args.out, observer,
+                            auth.Keys.load(args.secret_file))
         token = session.liveliness().declare_token(keys.alive("recorder"))
         stop_at: float | None = None
         while True:

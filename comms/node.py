@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms import auth, runfile, streams
 from comms import protocol as P
-from comms import runfile, streams
 from comms.broker import Broker
 from comms.config import CommsConfig
 from comms.session import Mailbox, is_put, publisher, router_lost
@@ -28,7 +28,8 @@ def genome_length(task: str) -> int:
 class BrokerNode:
     tags = ("state", "end", "alive-world")
 
-    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox) -> None:
+    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
+                 signing: auth.Keys | None = None) -> None:
         run = doc["run"]
         self.session, self.keys = session, keys
         self.lock = mailbox.lock
@@ -56,7 +57,8 @@ class BrokerNode:
         self._fitness = np.zeros(self.n)
         self._genomes = np.zeros((self.n, self.genes))
         self.subs = [mailbox.subscribe_payload(session, keys.broadcast(i),
-                                               lambda p, i=i: self._on_broadcast(i, p))
+                                               lambda p, i=i: self._on_broadcast(i, p),
+                                               signing(i) if signing else None, self._on_forged)
                      for i in range(self.n)]
         self.subs += [mailbox.subscribe(session, keys.state, "state"),
                      mailbox.subscribe(session, keys.end, "end"),
@@ -111,6 +113,10 @@ class BrokerNode:
         return (r["version"] == P.VERSION and r["kind"] == P.Kind.BROADCAST
                 and r["count"] == self.genes and r["sender"] == rid
                 and bool(np.isfinite(r["fitness"])) and bool(np.isfinite(r["genome"]).all()))
+
+    def _on_forged(self) -> None:
+        self.received["broadcast"] += 1
+        self.foreign += 1
 
     def _decode_broadcasts(self, got: dict[int, bytes], wanted: np.ndarray) -> np.ndarray:
         """Fill generation/fitness/genomes rows of valid broadcasts; returns who broadcast."""
@@ -223,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            node = BrokerNode(session, keys, doc, mailbox)
+            node = BrokerNode(session, keys, doc, mailbox, auth.Keys.load(args.secret_file))
             mailbox.start(lambda item: node.handle(*item))
             token = session.liveliness().declare_token(keys.alive("broker"))
             end_wait: float | None = None

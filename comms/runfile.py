@@ -15,6 +15,8 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
                    help="zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
     p.add_argument("--run-id", required=True, help="the run's id: every key is under swarmevo/<id>/")
     p.add_argument("--zenoh-config", type=Path, help="a zenoh JSON5 config file to use instead")
+    p.add_argument("--secret-file", type=Path,
+                   help="the run secret or this process's robot keys (comms/auth.py)")
     return p
 
 

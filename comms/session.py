@@ -13,6 +13,8 @@ from pathlib import Path
 
 import zenoh
 
+from comms import auth
+
 BLOCK = zenoh.CongestionControl.BLOCK
 
 
@@ -69,12 +71,19 @@ class Mailbox:
             for item in early:
                 dispatch(item)
 
-    def handler(self, tag: str) -> Callable[[zenoh.Sample], None]:
+    def handler(self, tag: str, verify: Callable[[str, bytes, bytes | None], bool] | None = None
+                ) -> Callable[[zenoh.Sample], None]:
         if not self.direct:
             put = self._q.put
 
             def on_sample(sample: zenoh.Sample) -> None:
-                put((tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind))
+                key, payload = str(sample.key_expr), sample.payload.to_bytes()
+                if verify is not None:
+                    att = sample.attachment
+                    if not verify(key, payload, None if att is None else att.to_bytes()):
+                        put(("rejected", key, b"", sample.kind))
+                        return
+                put((tag, key, payload, sample.kind))
 
             return on_sample
         lock = self.lock
@@ -86,20 +95,33 @@ class Mailbox:
 
         return on_direct
 
-    def subscribe_payload(self, session: zenoh.Session, key: str,
-                          fn: Callable[[bytes], None]) -> zenoh.Subscriber:
-        """Direct mode's fast path: fn(payload) under the lock, for a key bound to one id."""
+    def subscribe_payload(self, session: zenoh.Session, key: str, fn: Callable[[bytes], None],
+                          auth_key: bytes | None = None,
+                          on_reject: Callable[[], None] | None = None) -> zenoh.Subscriber:
+        """Direct mode's fast path: fn(payload) under the lock, for a key bound to one id.
+        With auth_key, a payload whose attachment is not its tag (comms/auth.py) goes to
+        on_reject instead."""
         lock = self.lock
 
         def on_payload(sample: zenoh.Sample) -> None:
             payload = sample.payload.to_bytes()
+            if auth_key is not None:
+                tag = sample.attachment
+                if tag is None or not auth.verify(auth_key, payload, tag.to_bytes()):
+                    with lock:
+                        if on_reject is not None:
+                            on_reject()
+                    return
             with lock:
                 fn(payload)
 
         return session.declare_subscriber(key, _direct(on_payload))
 
-    def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
-        return session.declare_subscriber(key, _direct(self.handler(tag)))
+    def subscribe(self, session: zenoh.Session, key: str, tag: str,
+                  verify: Callable[[str, bytes, bytes | None], bool] | None = None
+                  ) -> zenoh.Subscriber:
+        """verify(key, payload, attachment) (queued mode only): False -> a ("rejected", ...) item."""
+        return session.declare_subscriber(key, _direct(self.handler(tag, verify)))
 
     def watch(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
         """Liveliness of tokens matching key, current ones included (history)."""

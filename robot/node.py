@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms import auth, runfile, streams
 from comms import protocol as P
-from comms import runfile, streams
 from comms.session import Mailbox, is_put, publisher, router_lost
 from robot.config import RobotConfig
 from robot.medea import RobotBatch
@@ -37,7 +37,7 @@ def parse_ids(text: str) -> list[int]:
 
 class RobotNode:
     def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 ids: list[int], incarnation: int = 0) -> None:
+                 ids: list[int], incarnation: int = 0, signing: auth.Keys | None = None) -> None:
         run = doc["run"]
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.ids = ids
@@ -50,6 +50,7 @@ class RobotNode:
                                 RobotConfig(**doc["robot"]),
                                 [streams.robot_rng(seed, i, incarnation) for i in ids], n)
         self.incarnation = incarnation
+        self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
         self.senses: dict[int, list[tuple | None]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
@@ -181,13 +182,14 @@ class RobotNode:
         done = set()
         for r in finished:
             i = self.local[r.robot]
-            self.telemetry_pubs[i].put(P.Telemetry(*r, incarnation=self.incarnation).encode())
+            self._put(self.telemetry_pubs[i], i,
+                      P.Telemetry(*r, incarnation=self.incarnation).encode())
             done.add(i)
         self.sent["telemetry"] += len(finished)
         actions = b.actions.tolist()
         for i, r in enumerate(self.ids):
             if b.evaluating[i]:
-                self.broadcast_pubs[i].put(P.encode_broadcast(
+                self._put(self.broadcast_pubs[i], i, P.encode_broadcast(
                     t, r, int(b.generation[i]), float(b.fitness[i]), b.genomes[i]))
                 self.sent["broadcast"] += 1
                 flags = P.BROADCAST_SENT
@@ -195,8 +197,15 @@ class RobotNode:
                 flags = P.LISTENING
             if i in done:
                 flags |= P.GENERATION_DONE
-            self.act_pubs[i].put(P.encode_act(t, r, flags, actions[i][0], actions[i][1]))
+            self._put(self.act_pubs[i], i, P.encode_act(t, r, flags, actions[i][0], actions[i][1]))
         self.sent["act"] += len(self.ids)
+
+    def _put(self, pub: zenoh.Publisher, i: int, payload: bytes) -> None:
+        """Publish, tagged with robot i's key when the run authenticates robots."""
+        if self._keys is None:
+            pub.put(payload)
+        else:
+            pub.put(payload, attachment=auth.sign(self._keys[i], payload))
 
     def stats(self) -> dict:
         return {"role": "robots", "ids": [self.ids[0], self.ids[-1]], "robots": len(self.ids),
@@ -220,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            node = RobotNode(session, keys, doc, mailbox, ids, args.incarnation)
+            node = RobotNode(session, keys, doc, mailbox, ids, args.incarnation,
+                             auth.Keys.load(args.secret_file))
             mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
                 if not mailbox.lock.wait(0.5) and router_lost(session):

@@ -8,8 +8,8 @@ from world.node import serve
 
 
 def main(argv: list[str] | None = None) -> int:
-    return serve(argv, make_guests=lambda session, keys, doc, mailbox: [
-        BrokerNode(session, keys, doc, mailbox)])
+    return serve(argv, make_guests=lambda session, keys, doc, mailbox, signing: [
+        BrokerNode(session, keys, doc, mailbox, signing)])
 
 
 if __name__ == "__main__":

@@ -4,10 +4,12 @@ and stops them all on completion, Ctrl-C, SIGTERM or a failed component."""
 
 import os
 import secrets
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -15,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.records import write_json_atomic, write_text_atomic
+from comms import auth
 from comms import protocol as P
 from comms.session import free_port, open_session
 from swarmevo.config import Config
@@ -47,6 +50,8 @@ class Launch:
     run_id: str = field(default_factory=lambda: secrets.token_hex(6))
     zenoh_config: Path | None = None
     endpoint: str = ""
+    secrets_dir: Path | None = None
+    run_secret: bytes = field(default_factory=auth.new_secret)
     children: list[Child] = field(default_factory=list)
     restarts: dict[str, int] = field(default_factory=dict)
 
@@ -56,6 +61,8 @@ class Launch:
                "--run-id", self.run_id, *(["--connect", endpoint] if endpoint else []), *extra]
         if self.zenoh_config:
             cmd += ["--zenoh-config", str(self.zenoh_config)]
+        if self.secrets_dir is not None:
+            cmd += ["--secret-file", str(self.secret_file(role, extra))]
         with open(self.out / "logs" / "commands.txt", "a", encoding="utf-8") as f:
             f.write(" ".join(cmd) + "\n")
         with open(log, "wb") as f:
@@ -64,6 +71,19 @@ class Launch:
         child = Child(role, name, proc, log)
         self.children.append(child)
         return child
+
+    def secret_file(self, role: str, extra: tuple[str, ...]) -> Path:
+        """The run secret for world, broker and recorder; a robot process gets its own keys."""
+        if role != "robot":
+            path = self.secrets_dir / "run.json"
+            if not path.exists():
+                auth.write_secret_file(path, run_secret=self.run_secret)
+            return path
+        ids = extra[extra.index("--ids") + 1]
+        first, last = (int(x) for x in ids.split("-"))
+        return auth.write_secret_file(
+            self.secrets_dir / f"robots-{ids}.json",
+            robots={i: auth.robot_key(self.run_secret, i) for i in range(first, last + 1)})
 
     def poll(self) -> None:
         for c in self.children:
@@ -108,7 +128,8 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.toml", config.to_toml())
-    launch = Launch(config, out, zenoh_config=zenoh_config)
+    launch = Launch(config, out, zenoh_config=zenoh_config,
+                    secrets_dir=Path(tempfile.mkdtemp(prefix="swarmevo-keys-")))
     run = config.run
     endpoint = launch.endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = P.Keys(launch.run_id)
@@ -157,6 +178,8 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
             session.close()
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
+        shutil.rmtree(launch.secrets_dir, ignore_errors=True)
+        shutil.rmtree(launch.secrets_dir, ignore_errors=True)
         _finish_summary(launch, failure, time.perf_counter() - start)
     if failure:
         raise RunFailed(f"distributed run failed: {failure} (logs in {out / 'logs'})")

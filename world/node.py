@@ -16,8 +16,8 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
+from comms import auth, runfile, streams
 from comms import protocol as P
-from comms import runfile, streams
 from comms.session import Mailbox, is_put, publisher
 from world.config import WorldConfig
 from world.core import World
@@ -37,7 +37,7 @@ class Guest(Protocol):
 
 class WorldNode:
     def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 guests: list[Guest] = ()) -> None:
+                 guests: list[Guest] = (), signing: auth.Keys | None = None) -> None:
         run = doc["run"]
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.n = int(run["robots"])
@@ -72,7 +72,8 @@ class WorldNode:
         self.progress_pub = publisher(session, keys.progress)
         self.stats_pub = publisher(session, keys.stats("world", "world"))
         self.subs = [mailbox.subscribe_payload(session, keys.act(i),
-                                               lambda p, i=i: self._on_act(i, p))
+                                               lambda p, i=i: self._on_act(i, p),
+                                               signing(i) if signing else None, self._on_forged)
                      for i in range(self.n)]
         self.subs += [mailbox.watch(session, keys.alive("robot", "*"), "alive-robot"),
                      mailbox.watch(session, keys.alive("recorder"), "alive-other"),
@@ -116,6 +117,10 @@ class WorldNode:
         self._actions[rid, 0] = vt
         self._actions[rid, 1] = vr
         self._act_flags[rid] = flags & (P.LISTENING | P.BROADCAST_SENT | P.GENERATION_DONE)
+
+    def _on_forged(self) -> None:
+        self.received["act"] += 1
+        self.foreign += 1
 
     def _on_robot_alive(self, key: str, alive: bool) -> None:
         try:
@@ -263,8 +268,9 @@ def serve(argv: list[str] | None, make_guests=None) -> int:
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            guests = make_guests(session, keys, doc, mailbox) if make_guests else []
-            node = WorldNode(session, keys, doc, mailbox, guests)
+            signing = auth.Keys.load(args.secret_file)
+            guests = make_guests(session, keys, doc, mailbox, signing) if make_guests else []
+            node = WorldNode(session, keys, doc, mailbox, guests, signing)
             mailbox.start(node.dispatch)
         result = node.run()
         for g in guests:

@@ -1,0 +1,70 @@
+"""A session that is not a robot's owner cannot speak for it: forged but well-formed ACT,
+BROADCAST and TELEMETRY messages, timed from the run's own world/state, are rejected and counted,
+and the run's records stay exactly those of the inline mode."""
+
+import json
+import subprocess
+import sys
+import time
+
+from comms import protocol as P
+from comms.session import open_session, publisher
+from swarmevo.config import config_from_dict
+from swarmevo.inline import run_inline
+
+
+def test_forged_robot_messages_are_rejected(tmp_path):
+    cfg = config_from_dict({
+        "run": {"robots": 6, "steps": 2500, "seed": 11, "robots_per_process": 3, "record": False},
+        "world": {"width": 400.0, "height": 300.0, "food": 20},
+        "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40}})
+    conf = tmp_path / "c.toml"
+    conf.write_text(cfg.to_toml())
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "swarmevo", "run", "--config", str(conf),
+                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    commands = out / "logs" / "commands.txt"
+    end = time.monotonic() + 60
+    while time.monotonic() < end and not (commands.exists() and commands.read_text().count("\n")):
+        time.sleep(0.05)
+    first = commands.read_text().split()
+    run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
+    keys = P.Keys(run_id)
+    forged = {"state": 0}
+    session = None
+    end = time.monotonic() + 60
+    while session is None and time.monotonic() < end:
+        try:
+            session = open_session("client", [endpoint])
+        except Exception:  # the world's router is not listening yet
+            time.sleep(0.1)
+    try:
+        acts = [publisher(session, keys.act(i)) for i in range(6)]
+        casts = [publisher(session, keys.broadcast(i)) for i in range(6)]
+        tele = [publisher(session, keys.telemetry(i)) for i in range(6)]
+
+        def on_state(sample):
+            t = P.peek_tick(sample.payload.to_bytes())
+            forged["state"] += 1
+            for i in range(6):
+                acts[i].put(P.encode_act(t, i, P.BROADCAST_SENT, 1.0, 1.0))
+                casts[i].put(P.encode_broadcast(t, i, 0, 1e9, [5.0] * 38))
+                if t % 100 == 0:
+                    tele[i].put(P.Telemetry(i, 0, 0, t, 1e9, i, 1).encode())
+
+        sub = session.declare_subscriber(keys.state, on_state)
+        _, stderr = proc.communicate(timeout=240)
+        sub.undeclare()
+    finally:
+        proc.kill()
+        if session is not None:
+            session.close()
+    assert proc.returncode == 0, stderr
+    assert forged["state"] > 1000
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] and summary["foreign"] > 1000
+    inline = run_inline(cfg.replace("run", mode="inline"), tmp_path / "inline")
+    assert (out / "generations.csv").read_bytes() == \
+        (tmp_path / "inline" / "generations.csv").read_bytes()
+    assert summary["deliveries"] == inline["deliveries"]
