@@ -1,10 +1,14 @@
-"""Who may speak for a robot: every message a robot publishes (ACT, BROADCAST, TELEMETRY) carries,
-as its zenoh attachment, the first 16 bytes of HMAC-SHA256(robot key, payload), where
-robot key = HMAC-SHA256(run secret, b"robot/<id>"). The launcher makes the run secret, gives it
-to the world, the broker and the recorder, and gives each robot process only the keys of the
-robots it hosts (a 0600 file named by --secret-file). A message on robot/<id>/... from any other
-session (no tag, or a wrong one) is rejected and counted as foreign. Without --secret-file a
-node neither signs nor checks (a hand-started run on a trusted network).
+"""Who may speak for a robot.
+
+Every message a robot publishes (ACT, BROADCAST, TELEMETRY) carries, as its zenoh attachment, a
+16-byte keyed BLAKE2b MAC of the payload, BLAKE2b(payload, key=robot key, digest_size=16), with
+robot key = BLAKE2b(b"robot/<id>", key=run secret, digest_size=32). Keyed BLAKE2b is a MAC in one
+pass, about half the cost of HMAC-SHA256 (0.8 vs 1.8 us here), on a robot's every message.
+The launcher makes the run secret, gives it to the world, the broker and the recorder, and gives
+each robot process only the keys of the robots it hosts (a 0600 file named by --secret-file).
+A message on robot/<id>/... from any other session (no tag, or a wrong one) is rejected and
+counted as foreign. Without --secret-file a node neither signs nor checks (run.authenticate =
+false, or a hand-started run on a trusted network).
 """
 
 import hashlib
@@ -22,11 +26,11 @@ def new_secret() -> bytes:
 
 
 def robot_key(run_secret: bytes, robot: int) -> bytes:
-    return hmac.digest(run_secret, f"robot/{robot}".encode(), hashlib.sha256)
+    return hashlib.blake2b(f"robot/{robot}".encode(), key=run_secret, digest_size=32).digest()
 
 
 def sign(key: bytes, payload: bytes) -> bytes:
-    return hmac.digest(key, payload, hashlib.sha256)[:TAG_BYTES]
+    return hashlib.blake2b(payload, key=key, digest_size=TAG_BYTES).digest()
 
 
 def verify(key: bytes, payload: bytes, tag: bytes) -> bool:

@@ -128,8 +128,8 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.toml", config.to_toml())
-    launch = Launch(config, out, zenoh_config=zenoh_config,
-                    secrets_dir=Path(tempfile.mkdtemp(prefix="swarmevo-keys-")))
+    launch = Launch(config, out, zenoh_config=zenoh_config, secrets_dir=Path(
+        tempfile.mkdtemp(prefix="swarmevo-keys-")) if config.run.authenticate else None)
     run = config.run
     endpoint = launch.endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = P.Keys(launch.run_id)
@@ -178,7 +178,8 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
             session.close()
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
-        shutil.rmtree(launch.secrets_dir, ignore_errors=True)
+        if launch.secrets_dir is not None:
+            shutil.rmtree(launch.secrets_dir, ignore_errors=True)
         shutil.rmtree(launch.secrets_dir, ignore_errors=True)
         _finish_summary(launch, failure, time.perf_counter() - start)
     if failure:
