@@ -83,15 +83,15 @@ class RecorderNode:
             if tag == "telemetry":
                 self._on_telemetry(key, P.Telemetry.decode(payload))
             elif tag == "state":
-                self._on_state(P.State.decode(payload))
+                self._on_state(payload)
             elif tag == "inbox":
-                m = P.Inbox.decode(payload)
-                if m.receiver != self.keys.robot_id(key) or m.receiver >= self.n \
-                        or (m.senders >= self.n).any():
+                tick, receiver, senders = P.Inbox.senders_of(payload)
+                if receiver != self.keys.robot_id(key) or receiver >= self.n \
+                        or (senders >= self.n).any():
                     self.foreign += 1
-                elif self.observer is not None and m.senders.size:
-                    self.observer.deliveries(m.tick, m.senders,
-                                             np.full(m.senders.size, m.receiver), _NONE, _NONE)
+                elif self.observer is not None and senders.size:
+                    self.observer.deliveries(tick, senders, np.full(senders.size, receiver),
+                                             _NONE, _NONE)
             elif tag == "end":
                 self.end = P.decode_json(payload, P.Kind.END)[1]
             elif tag == "stats":
@@ -121,18 +121,21 @@ class RecorderNode:
             self.rows.setdefault(t.end_tick, {})[t.robot] = t
             self._flush()
 
-    def _on_state(self, s: P.State) -> None:
+    def _on_state(self, payload: bytes) -> None:
+        """Flags every tick (for completion); poses and food only on the ticks recorded."""
+        tick, flags = P.State.decode_flags(payload)
         self.received["state"] += 1
-        if s.flags.size != self.n:
+        if flags.size != self.n:
             self.malformed += 1
             return
-        if self.observer is not None:
+        if self.observer is not None and tick % self.observer.every == 0:
+            s = P.State.decode(payload)
             self.observer.world_state(s.tick, s.poses[:, :2], s.poses[:, 2],
                                       (s.flags & P.LISTENING) != 0,
                                       s.food if self.foraging else None)
-        if self.lockstep and s.tick >= 1:
-            done = (s.flags & P.GENERATION_DONE) != 0
-            self.expected[s.tick - 1] = {int(i) for i in done.nonzero()[0]}
+        if self.lockstep and tick >= 1:
+            done = np.flatnonzero(flags & P.GENERATION_DONE)
+            self.expected[tick - 1] = set(done.tolist()) if done.size else set()
             self._flush()
 
     def _flush(self) -> None:

@@ -282,6 +282,18 @@ class Inbox:
                 + INBOX_HEAD.pack(self.receiver, g) + rows.tobytes())
 
     @staticmethod
+    def senders_of(payload: bytes) -> tuple[int, int, np.ndarray]:
+        """Just (tick, receiver, senders), the length checked (genomes neither copied nor checked)."""
+        count, tick = _header(payload, Kind.INBOX)
+        if len(payload) < HEADER.size + INBOX_HEAD.size:
+            raise MalformedMessage("INBOX: truncated")
+        receiver, g = INBOX_HEAD.unpack_from(payload, HEADER.size)
+        if len(payload) != HEADER.size + INBOX_HEAD.size + count * (16 + 8 * g) or g > MAX_GENES:
+            raise MalformedMessage("INBOX: wrong length")
+        rows = np.frombuffer(payload, inbox_dtype(g), count, HEADER.size + INBOX_HEAD.size)
+        return tick, receiver, rows["sender"].astype(np.int64)
+
+    @staticmethod
     def decode(payload: bytes) -> "Inbox":
         count, tick = _header(payload, Kind.INBOX)
         if len(payload) < HEADER.size + INBOX_HEAD.size:
@@ -356,16 +368,28 @@ class State:
             np.ascontiguousarray(self.food, "<f8").tobytes()))
 
     @staticmethod
-    def decode(payload: bytes) -> "State":
+    def _layout(payload: bytes) -> tuple[int, int, int, int]:
+        """(tick, robots, food items, offset of the flags), the length checked."""
         n, tick = _header(payload, Kind.STATE)
         if len(payload) < HEADER.size + STATE_HEAD.size:
             raise MalformedMessage("STATE: truncated")
         n_food, _ = STATE_HEAD.unpack_from(payload, HEADER.size)
         off = HEADER.size + STATE_HEAD.size
-        flags_size = n + (-n) % 8
-        size = off + flags_size + 24 * n + 16 * n_food
+        size = off + n + (-n) % 8 + 24 * n + 16 * n_food
         if len(payload) != size:
             raise MalformedMessage(f"STATE: {len(payload)} bytes, expected {size}")
+        return tick, n, n_food, off
+
+    @staticmethod
+    def decode_flags(payload: bytes) -> tuple[int, np.ndarray]:
+        """Just (tick, flags): what a recorder needs on the ticks it does not draw."""
+        tick, n, _, off = State._layout(payload)
+        return tick, np.frombuffer(payload, "u1", n, off)
+
+    @staticmethod
+    def decode(payload: bytes) -> "State":
+        tick, n, n_food, off = State._layout(payload)
+        flags_size = n + (-n) % 8
         flags = np.frombuffer(payload, "u1", n, off).copy()
         off += flags_size
         poses = np.frombuffer(payload, "<f8", 3 * n, off).reshape(n, 3).copy()
