@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -14,6 +13,7 @@ import pytest
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
+from tests.helpers import processes_mentioning, wait_for
 
 
 def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
@@ -26,27 +26,8 @@ def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
     })
 
 
-def wait_for(condition, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def processes_mentioning(text: str) -> list[int]:
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if text in cmd:
-            pids.append(int(entry.name))
-    return pids
 
 
 @pytest.mark.parametrize("per_process, loss", [(1, 0.0), (5, 0.3), (1, 0.3), (5, 0.0)])

@@ -4,19 +4,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 from comms.session import free_port
 from swarmevo.config import config_from_dict
-
-
-def wait_for(condition, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+from tests.helpers import listening, wait_for
 
 
 def node(module, conf, endpoint, run_id, log, *extra, listen=False):
@@ -40,7 +31,7 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
     try:
         world = node("world", conf, endpoint, run_id, log, listen=True)
         procs.append(world)
-        wait_for(lambda: _listening(endpoint), 60, "the world's router")
+        wait_for(lambda: listening(endpoint), 60, "the world's router")
         others = [node("analysis.recorder", conf, endpoint, run_id, log, "--out",
                        str(tmp_path / "run")),
                   node("comms", conf, endpoint, run_id, log),
@@ -65,13 +56,3 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
     lines = (tmp_path / "run" / "generations.csv").read_text().splitlines()
     assert lines[0].startswith("robot,") and all(ln.count(",") == 6 for ln in lines)
 
-
-def _listening(endpoint: str) -> bool:
-    import socket
-
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
-    try:
-        with socket.create_connection((host, int(port)), timeout=0.2):
-            return True
-    except OSError:
-        return False

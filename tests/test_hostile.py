@@ -9,13 +9,10 @@ garbage as malformed or foreign.
 
 import json
 import math
-import os
-import socket
 import struct
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -25,31 +22,16 @@ from comms import protocol as P
 from comms.node import genome_length
 from comms.session import open_session
 from swarmevo.config import config_from_dict
+from tests.helpers import cmdline, listening, processes_mentioning, wait_for
 
 ROBOTS, STEPS, PER_PROCESS = 6, 2000, 3
 NAN_VALUES = (math.nan, math.inf, -math.inf)
 
 
-def wait_for(condition: Callable[[], object], timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
-def processes_mentioning(text: str) -> list[int]:
-    """Pids (other than ours) whose command line contains `text`."""
-    return [int(e.name) for e in Path("/proc").iterdir()
-            if e.name.isdigit() and int(e.name) != os.getpid() and text in " ".join(cmdline(int(e.name)))]
 
 
-def cmdline(pid: int) -> list[str]:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
-    except OSError:
-        return []
 
 
 def run_endpoint(out: Path) -> tuple[str, str] | None:
@@ -61,13 +43,6 @@ def run_endpoint(out: Path) -> tuple[str, str] | None:
     return None
 
 
-def listening(endpoint: str) -> bool:
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
-    try:
-        with socket.create_connection((host, int(port)), timeout=0.2):
-            return True
-    except OSError:
-        return False
 
 
 def with_floats(payload: bytes, offset: int, count: int, rng: np.random.Generator) -> bytes:

@@ -5,16 +5,15 @@ Skipped, with the reason, where network namespaces cannot be made."""
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 
 import pytest
 
 from comms.session import free_port
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
+from tests.helpers import listening, wait_for
 
 HOST, GUEST = "10.213.7.1", "10.213.7.2"
 
@@ -48,22 +47,8 @@ def guest_host():
         sh("ip", "netns", "del", ns)
 
 
-def listening(endpoint: str) -> bool:
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
-    try:
-        with socket.create_connection((host, int(port)), timeout=0.2):
-            return True
-    except OSError:
-        return False
 
 
-def wait_for(condition, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def test_robots_in_another_network_namespace_join_the_run(tmp_path, guest_host):

@@ -1,0 +1,41 @@
+"""What the end-to-end tests share: condition waits and looking at real processes."""
+
+import os
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+
+def wait_for(condition: Callable[[], object], timeout: float, what: str) -> None:
+    """Poll `condition` until true; fail after `timeout` seconds naming `what`."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def cmdline(pid: int) -> list[str]:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+    except OSError:
+        return []
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """Pids (other than ours) whose command line contains `text`."""
+    return [int(e.name) for e in Path("/proc").iterdir()
+            if e.name.isdigit() and int(e.name) != os.getpid()
+            and text in " ".join(cmdline(int(e.name)))]
+
+
+def listening(endpoint: str) -> bool:
+    """True when something accepts TCP connections at tcp/HOST:PORT."""
+    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    try:
+        with socket.create_connection((host, int(port)), timeout=0.2):
+            return True
+    except OSError:
+        return False
