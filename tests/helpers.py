@@ -1,18 +1,20 @@
 """What the end-to-end tests share: condition waits and looking at real processes."""
 
 import os
+import signal
 import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 
-def wait_for(condition: Callable[[], object], timeout: float, what: str) -> None:
-    """Poll `condition` until true; fail after `timeout` seconds naming `what`."""
+def wait_for(condition: Callable[[], object], timeout: float, what: str) -> object:
+    """Poll `condition` until it returns something true (returned); fail after `timeout`
+    seconds naming `what`."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if condition():
-            return
+        if value := condition():
+            return value
         time.sleep(0.05)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
@@ -39,3 +41,11 @@ def listening(endpoint: str) -> bool:
             return True
     except OSError:
         return False
+
+
+def kill_one(text: str, part: str, sig: int = signal.SIGKILL) -> int:
+    """Send `sig` to the one process mentioning both `text` and `part`; its pid."""
+    pids = [p for p in processes_mentioning(text) if part in " ".join(cmdline(p))]
+    assert len(pids) == 1, f"{len(pids)} processes match {part!r}"
+    os.kill(pids[0], sig)
+    return pids[0]

@@ -2,7 +2,6 @@
 on loopback (each run picks its own free port and run id)."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -13,7 +12,7 @@ import pytest
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
-from tests.helpers import processes_mentioning, wait_for
+from tests.helpers import kill_one, processes_mentioning, wait_for
 
 
 def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
@@ -85,10 +84,7 @@ def test_sigkill_of_a_robot_does_not_stop_the_run(tmp_path):
     proc, out = launch_cli(tmp_path)
     try:
         wait_for(lambda: rows(out) >= 3, 120, "the first generations")
-        victims = [p for p in processes_mentioning(str(out)) if "--ids 3-3" in
-                   Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
-        assert len(victims) == 1
-        os.kill(victims[0], signal.SIGKILL)
+        kill_one(str(out), "--ids 3-3")
         stdout, stderr = proc.communicate(timeout=180)
     finally:
         proc.kill()
@@ -131,9 +127,7 @@ def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
     proc, out = launch_cli(tmp_path)
     try:
         wait_for(lambda: rows(out) >= 3, 120, "the first generations")
-        recorder = [p for p in processes_mentioning(str(out)) if "analysis.recorder" in
-                    Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
-        os.kill(recorder[0], signal.SIGKILL)
+        kill_one(str(out), "analysis.recorder")
         proc.communicate(timeout=180)
     finally:
         proc.kill()
@@ -158,10 +152,7 @@ def test_broker_killed_is_restarted_and_robots_evolve_meanwhile(tmp_path):
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         wait_for(lambda: rows(out) >= 10, 120, "the first generations")
-        broker = [p for p in processes_mentioning(str(out)) if " -m comms " in
-                  Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
-        assert len(broker) == 1
-        os.kill(broker[0], signal.SIGKILL)
+        kill_one(str(out), " -m comms ")
         _, stderr = proc.communicate(timeout=240)
     finally:
         proc.kill()
@@ -200,9 +191,7 @@ def test_restart_robots_gives_a_new_incarnation(tmp_path):
     proc, out = launch_cli(tmp_path, "--restart-robots")
     try:
         wait_for(lambda: rows(out) >= 3, 120, "the first generations")
-        victims = [p for p in processes_mentioning(str(out)) if "--ids 3-3" in
-                   Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode()]
-        os.kill(victims[0], signal.SIGKILL)
+        kill_one(str(out), "--ids 3-3")
         _, stderr = proc.communicate(timeout=180)
     finally:
         proc.kill()

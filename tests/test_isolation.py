@@ -2,39 +2,16 @@
 only; multicast scouting is off by default."""
 
 import json
-import os
 import socket
 import subprocess
 import sys
 import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 from comms.session import config as zenoh_config
 from comms.session import open_session
 from swarmevo.config import config_from_dict
-
-
-def wait_for(condition: Callable[[], object], timeout: float, what: str) -> object:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if value := condition():
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-def cmdline(pid: int) -> list[str]:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
-    except OSError:
-        return []
-
-
-def processes_mentioning(text: str) -> list[int]:
-    return [int(e.name) for e in Path("/proc").iterdir()
-            if e.name.isdigit() and int(e.name) != os.getpid() and text in " ".join(cmdline(int(e.name)))]
+from tests.helpers import cmdline, processes_mentioning, wait_for
 
 
 def router_of(out: Path) -> tuple[str, str] | None:
