@@ -4,8 +4,9 @@ what the transport allows on this machine (used by bench/distributed_throughput.
     python bench/bare_loop.py --robots 50 --per-process 1 --ticks 2000
 
 The world process is the router; each robot process hosts --per-process robots and, in the
-zenoh callback, answers every 168-byte sense message with a 32-byte act message (and a
-328-byte broadcast, like an evaluating robot, unless --no-broadcast).
+zenoh callback (run in zenoh's own thread, as the nodes' are), answers every 168-byte sense
+message with a 32-byte act message (and a 328-byte broadcast, like an evaluating robot, unless
+--no-broadcast).
 """
 
 import argparse
@@ -17,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from comms.session import free_port, open_session, publisher  # noqa: E402
+from comms.session import direct_callback, free_port, open_session, publisher  # noqa: E402
 
 SENSE_BYTES, ACT_BYTES, BROADCAST_BYTES = 168, 32, 328
 
@@ -47,7 +48,8 @@ def robot(endpoint: str, first: int, last: int, broadcast: bool, work_us: float 
                 acts[i].put(act_payload)
         return cb
 
-    subs = [session.declare_subscriber(f"bare/robot/{i}/sense", on_sense(i)) for i in acts]
+    subs = [session.declare_subscriber(f"bare/robot/{i}/sense", direct_callback(on_sense(i)))
+            for i in acts]
     end = session.declare_subscriber("bare/end", lambda s: done.set())
     tokens = [session.liveliness().declare_token(f"bare/alive/{i}") for i in acts]
     done.wait(600)
@@ -73,8 +75,9 @@ def world(robots: int, per_process: int, ticks: int, broadcast: bool, work_us: f
             state["alive"] += 1
             cond.notify()
 
-    sub = session.declare_subscriber("bare/robot/*/act", on_act)
-    cast_sub = session.declare_subscriber("bare/robot/*/broadcast", lambda s: s.payload.to_bytes())
+    sub = session.declare_subscriber("bare/robot/*/act", direct_callback(on_act))
+    cast_sub = session.declare_subscriber("bare/robot/*/broadcast",
+                                        direct_callback(lambda s: s.payload.to_bytes()))
     alive = session.liveliness().declare_subscriber("bare/alive/*", on_alive, history=True)
     senses = [publisher(session, f"bare/robot/{i}/sense") for i in range(robots)]
     end = publisher(session, "bare/end")

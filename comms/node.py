@@ -18,7 +18,7 @@ from comms import auth, runfile, streams
 from comms import protocol as P
 from comms.broker import Broker
 from comms.config import CommsConfig
-from comms.session import Mailbox, is_put, publisher, router_lost
+from comms.session import Inflow, Mailbox, is_put, publisher, router_lost
 
 
 def genome_length(task: str) -> int:
@@ -56,13 +56,40 @@ class BrokerNode:
         self._generation = np.zeros(self.n, dtype=np.int64)
         self._fitness = np.zeros(self.n)
         self._genomes = np.zeros((self.n, self.genes))
-        self.subs = [mailbox.subscribe_payload(session, keys.broadcast(i),
-                                               lambda p, i=i: self._on_broadcast(i, p),
-                                               signing(i) if signing else None, self._on_forged)
-                     for i in range(self.n)]
-        self.subs += [mailbox.subscribe(session, keys.state, "state"),
+        self._signing = signing
+        self._auth_keys: dict[int, bytes] = {}
+        self._broadcast_prefix = keys.broadcast(0).rsplit("/", 2)[0]
+        self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
+        self.subs = [self.broadcasts.subscriber,
+                     mailbox.subscribe(session, keys.state, "state"),
                      mailbox.subscribe(session, keys.end, "end"),
                      mailbox.watch(session, keys.alive("world"), "alive-world")]
+
+    def take_broadcasts(self) -> None:
+        """Broadcasts wait in a zenoh channel (no Python call per message in the receiving
+        thread) and are taken here, when a tick is about to be routed."""
+        for key, payload, tag in self.broadcasts.drain():
+            rid = self._sender_of(key)
+            if rid is None:
+                self.received["broadcast"] += 1
+                self.malformed += 1
+            elif self._signing is not None and (tag is None or not auth.verify(
+                    self._auth_key(rid), payload, tag)):
+                self._on_forged()
+            else:
+                self._on_broadcast(rid, payload, route=False)
+
+    def _sender_of(self, key: str) -> int | None:
+        head, _, rid = key.rpartition("/broadcast")[0].rpartition("/")
+        if head != self._broadcast_prefix or not rid.isdigit() or int(rid) >= self.n:
+            return None
+        return int(rid)
+
+    def _auth_key(self, rid: int) -> bytes:
+        key = self._auth_keys.get(rid)
+        if key is None:
+            key = self._auth_keys[rid] = self._signing(rid)
+        return key
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
@@ -77,7 +104,7 @@ class BrokerNode:
             self.malformed += 1
         self.lock.notify_all()
 
-    def _on_broadcast(self, rid: int, payload: bytes) -> None:
+    def _on_broadcast(self, rid: int, payload: bytes, route: bool = True) -> None:
         """Kept raw until its tick is routed; decoded then, all senders at once."""
         self.received["broadcast"] += 1
         tick = P.peek_tick(payload)
@@ -88,7 +115,7 @@ class BrokerNode:
         if old is not None and not self._keep_new(rid, old, payload):
             return
         slot[rid] = payload
-        if self.lockstep:
+        if self.lockstep and route:
             self._route_ready()
 
     def _keep_new(self, rid: int, old: bytes, new: bytes) -> bool:
@@ -141,6 +168,7 @@ class BrokerNode:
         if s.flags.size != self.n:
             self.malformed += 1
             return
+        self.take_broadcasts()
         self.received["state"] += 1
         if self.next_tick is None:  # routing starts at the first tick seen (a restarted broker)
             self.next_tick = s.tick
@@ -153,6 +181,7 @@ class BrokerNode:
             self._route_realtime(s)
 
     def poll(self) -> None:
+        self.take_broadcasts()
         if self.lockstep:
             self._route_ready()
 

@@ -209,11 +209,16 @@ GENOME_HEAD = struct.Struct("<IId")  # sender, generation, fitness
 BROADCAST_HEAD = struct.Struct("<BBHIIId")
 
 
+def genome_bytes(genome: np.ndarray) -> bytes:
+    """A genome as BROADCAST and INBOX carry it: little-endian float64, gene order."""
+    return np.ascontiguousarray(genome, dtype="<f8").tobytes()
+
+
 def encode_broadcast(tick: int, sender: int, generation: int, fitness: float,
                      genome: np.ndarray) -> bytes:
-    g = np.ascontiguousarray(genome, dtype="<f8")
-    return BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, g.size, tick, sender, generation,
-                               fitness) + g.tobytes()
+    g = genome_bytes(genome)
+    return BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, len(g) // 8, tick, sender, generation,
+                               fitness) + g
 
 
 def encode_act(tick: int, robot: int, flags: int, v_t: float, v_r: float) -> bytes:

@@ -4,6 +4,7 @@ Nodes are clients of the run's router; only the router listens, on 127.0.0.1 unl
 passes a zenoh config file of their own (which then decides endpoints, scouting, TLS, ACLs).
 """
 
+import ctypes
 import json
 import queue
 import socket
@@ -104,6 +105,8 @@ class Mailbox:
         lock = self.lock
 
         def on_payload(sample: zenoh.Sample) -> None:
+            if not hasattr(_thread, "kept"):
+                _keep_thread_state()
             payload = sample.payload.to_bytes()
             if auth_key is not None:
                 tag = sample.attachment
@@ -115,17 +118,17 @@ class Mailbox:
             with lock:
                 fn(payload)
 
-        return session.declare_subscriber(key, _direct(on_payload))
+        return session.declare_subscriber(key, zenoh.handlers.Callback(on_payload, indirect=False))
 
     def subscribe(self, session: zenoh.Session, key: str, tag: str,
                   verify: Callable[[str, bytes, bytes | None], bool] | None = None
                   ) -> zenoh.Subscriber:
         """verify(key, payload, attachment) (queued mode only): False -> a ("rejected", ...) item."""
-        return session.declare_subscriber(key, _direct(self.handler(tag, verify)))
+        return session.declare_subscriber(key, direct_callback(self.handler(tag, verify)))
 
     def watch(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
         """Liveliness of tokens matching key, current ones included (history)."""
-        return session.liveliness().declare_subscriber(key, _direct(self.handler(tag)),
+        return session.liveliness().declare_subscriber(key, direct_callback(self.handler(tag)),
                                                        history=True)
 
     def get(self, timeout: float | None) -> tuple | None:
@@ -139,10 +142,51 @@ class Mailbox:
         self._q.put(item)
 
 
-def _direct(fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
+class Inflow:
+    """Samples of a key expression held in a zenoh ring channel until the node takes them:
+    no Python call (nor interpreter lock) per message in zenoh's receiving thread, for traffic
+    a node only needs at a moment of its own choosing. Beyond `capacity` waiting samples the
+    oldest are dropped, so zenoh is never blocked (the broker counts such a broadcast missing)."""
+
+    def __init__(self, session: zenoh.Session, key: str, capacity: int) -> None:
+        self.subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+        self._try_recv = self.subscriber.handler.try_recv
+
+    def drain(self) -> list[tuple[str, bytes, bytes | None]]:
+        """Every waiting sample as (key, payload, attachment or None), oldest first."""
+        out = []
+        while (sample := self._try_recv()) is not None:
+            att = sample.attachment
+            out.append((str(sample.key_expr), sample.payload.to_bytes(),
+                        None if att is None else att.to_bytes()))
+        return out
+
+
+_thread = threading.local()
+
+
+def _keep_thread_state() -> None:
+    """Give the calling zenoh thread a Python thread state for good (call it when
+    `_thread.kept` is missing).
+
+    A zenoh thread is not a Python thread: each callback into Python otherwise creates a thread
+    state and destroys it on return (PyGILState_Ensure/Release), which allocates and unmaps
+    memory every message; one Ensure never released keeps the state (and `_thread.kept`)."""
+    ctypes.pythonapi.PyGILState_Ensure()
+    _thread.kept = True
+
+
+def direct_callback(fn: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
     """Run the callback in zenoh's receiving thread (zenoh-python's default hands every sample
-    to a Python thread of its own per subscriber: one more thread switch per message)."""
-    return zenoh.handlers.Callback(fn, indirect=False)
+    to a Python thread of its own per subscriber: one more thread switch per message), with a
+    thread state kept for that thread."""
+
+    def call(sample: zenoh.Sample) -> None:
+        if not hasattr(_thread, "kept"):
+            _keep_thread_state()
+        fn(sample)
+
+    return zenoh.handlers.Callback(call, indirect=False)
 
 
 def publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -71,8 +71,8 @@ def _act_lists(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, a
         for o in range(2):
             base = o * n_in
             z = 0.0
-            for j in range(n_s):
-                z += g[base + j] * x[j]
+            for w, v in zip(g[base:base + n_s], x, strict=True):
+                z += w * v
             z += g[base + n_s]
             z += g[base + n_s + 1] * p0
             z += g[base + n_s + 2] * p1

@@ -3,6 +3,7 @@
 
 import numpy as np
 
+from robot.jit import ENABLED as JIT
 from robot.jit import jit
 
 TASKS = ("navigation", "foraging")
@@ -34,6 +35,27 @@ def credit(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray, odome
             for j in range(n_obstacle):
                 m = min(m, sensors[i, j])
             fitness[i] += odometry[i, 0] * (1.0 - abs(odometry[i, 1])) * m
+
+
+def _credit_lists(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray,
+                  odometry: np.ndarray, collected: np.ndarray, task: int, n_obstacle: int) -> None:
+    """`credit` for the uncompiled path: the same arithmetic in the same order on Python
+    numbers (numpy scalars are ~10x slower), so the results are bit-identical."""
+    for i, c in enumerate(credited.tolist()):
+        if not c:
+            continue
+        if task == 1:
+            fitness[i] = fitness.item(i) + collected.item(i)
+        else:
+            m = 1.0
+            for a in sensors[i, :n_obstacle].tolist():
+                m = min(m, a)
+            vt, vr = odometry[i].tolist()
+            fitness[i] = fitness.item(i) + vt * (1.0 - abs(vr)) * m
+
+
+if not JIT:
+    credit = _credit_lists  # noqa: F811
 
 
 def navigation_reward(sensors: np.ndarray, odometry: np.ndarray, n_obstacle: int = 8) -> np.ndarray:

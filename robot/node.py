@@ -67,6 +67,7 @@ class RobotNode:
         self._ids_array = np.asarray(ids, dtype=np.int64)
         self._sense_struct = struct.Struct(f"<BBHIIIII{self.batch.n_sensors + 2}d")
         self._missing: dict[int, int] = {}
+        self._genomes: list[tuple[int, bytes]] = [(-1, b"")] * len(ids)
         self.subs = [s for i, r in enumerate(ids) for s in (
             mailbox.subscribe_payload(session, keys.sense(r), lambda p, i=i: self._on_sense(i, p)),
             mailbox.subscribe_payload(session, keys.inbox(r), lambda p, i=i: self._on_inbox(i, p)))]
@@ -187,10 +188,13 @@ class RobotNode:
             done.add(i)
         self.sent["telemetry"] += len(finished)
         actions = b.actions.tolist()
-        for i, r in enumerate(self.ids):
-            if b.evaluating[i]:
-                self._put(self.broadcast_pubs[i], i, P.encode_broadcast(
-                    t, r, int(b.generation[i]), float(b.fitness[i]), b.genomes[i]))
+        generation = b.generation.tolist()
+        fitness = b.fitness.tolist()
+        for i, (r, evaluating) in enumerate(zip(self.ids, b.evaluating.tolist(), strict=True)):
+            if evaluating:
+                self._put(self.broadcast_pubs[i], i, P.BROADCAST_HEAD.pack(
+                    P.VERSION, P.Kind.BROADCAST, b.n_genes, t, r, generation[i], fitness[i])
+                    + self._genome_bytes(i, generation[i]))
                 self.sent["broadcast"] += 1
                 flags = P.BROADCAST_SENT
             else:
@@ -199,6 +203,13 @@ class RobotNode:
                 flags |= P.GENERATION_DONE
             self._put(self.act_pubs[i], i, P.encode_act(t, r, flags, actions[i][0], actions[i][1]))
         self.sent["act"] += len(self.ids)
+
+    def _genome_bytes(self, i: int, generation: int) -> bytes:
+        """Robot i's genome as BROADCAST carries it, encoded once per generation."""
+        cached = self._genomes[i]
+        if cached[0] != generation:
+            cached = self._genomes[i] = (generation, P.genome_bytes(self.batch.genomes[i]))
+        return cached[1]
 
     def _put(self, pub: zenoh.Publisher, i: int, payload: bytes) -> None:
         """Publish, tagged with robot i's key when the run authenticates robots."""

@@ -180,9 +180,9 @@ class WorldNode:
             payloads = P.encode_senses(self.tick, live, flags[live], w.collected[live],
                                        w.sensors[live], w.odometry[live])
             self._recount()
-        self.state_pub.put(state)
         for i, payload in zip(live, payloads, strict=True):
             self.sense_pubs[i].put(payload)
+        self.state_pub.put(state)
         self.sent["state"] += 1
         self.sent["sense"] += len(live)
 
