@@ -57,8 +57,6 @@ class BrokerNode:
         self._fitness = np.zeros(self.n)
         self._genomes = np.zeros((self.n, self.genes))
         self._signing = signing
-        self._auth_keys: dict[int, bytes] = {}
-        self._broadcast_prefix = keys.broadcast(0).rsplit("/", 2)[0]
         self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
         self.subs = [self.broadcasts.subscriber,
                      mailbox.subscribe(session, keys.state, "state"),
@@ -74,22 +72,15 @@ class BrokerNode:
                 self.received["broadcast"] += 1
                 self.malformed += 1
             elif self._signing is not None and (tag is None or not auth.verify(
-                    self._auth_key(rid), payload, tag)):
+                    self._signing(rid), payload, tag)):
                 self._on_forged()
             else:
-                self._on_broadcast(rid, payload, route=False)
+                self._on_broadcast(rid, payload)
 
     def _sender_of(self, key: str) -> int | None:
-        head, _, rid = key.rpartition("/broadcast")[0].rpartition("/")
-        if head != self._broadcast_prefix or not rid.isdigit() or int(rid) >= self.n:
-            return None
-        return int(rid)
-
-    def _auth_key(self, rid: int) -> bytes:
-        key = self._auth_keys.get(rid)
-        if key is None:
-            key = self._auth_keys[rid] = self._signing(rid)
-        return key
+        """The id in robot/<id>/broadcast (the subscription's `*`), or None if not 0..n-1."""
+        rid = key.rsplit("/", 2)[-2]
+        return int(rid) if rid.isdigit() and int(rid) < self.n else None
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
@@ -104,7 +95,7 @@ class BrokerNode:
             self.malformed += 1
         self.lock.notify_all()
 
-    def _on_broadcast(self, rid: int, payload: bytes, route: bool = True) -> None:
+    def _on_broadcast(self, rid: int, payload: bytes) -> None:
         """Kept raw until its tick is routed; decoded then, all senders at once."""
         self.received["broadcast"] += 1
         tick = P.peek_tick(payload)
@@ -115,8 +106,6 @@ class BrokerNode:
         if old is not None and not self._keep_new(rid, old, payload):
             return
         slot[rid] = payload
-        if self.lockstep and route:
-            self._route_ready()
 
     def _keep_new(self, rid: int, old: bytes, new: bytes) -> bool:
         """Two payloads in one slot (garbage, or realtime's newer one): the new one replaces the

@@ -216,9 +216,15 @@ def genome_bytes(genome: np.ndarray) -> bytes:
 
 def encode_broadcast(tick: int, sender: int, generation: int, fitness: float,
                      genome: np.ndarray) -> bytes:
-    g = genome_bytes(genome)
-    return BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, len(g) // 8, tick, sender, generation,
-                               fitness) + g
+    return encode_broadcast_raw(tick, sender, generation, fitness, genome_bytes(genome))
+
+
+def encode_broadcast_raw(tick: int, sender: int, generation: int, fitness: float,
+                         genome: bytes) -> bytes:
+    """BROADCAST with the genome already encoded (`genome_bytes`: a robot encodes it once per
+    generation, not every tick)."""
+    return BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, len(genome) // 8, tick, sender,
+                               generation, fitness) + genome
 
 
 def encode_act(tick: int, robot: int, flags: int, v_t: float, v_r: float) -> bytes:

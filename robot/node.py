@@ -192,9 +192,8 @@ class RobotNode:
         fitness = b.fitness.tolist()
         for i, (r, evaluating) in enumerate(zip(self.ids, b.evaluating.tolist(), strict=True)):
             if evaluating:
-                self._put(self.broadcast_pubs[i], i, P.BROADCAST_HEAD.pack(
-                    P.VERSION, P.Kind.BROADCAST, b.n_genes, t, r, generation[i], fitness[i])
-                    + self._genome_bytes(i, generation[i]))
+                self._put(self.broadcast_pubs[i], i, P.encode_broadcast_raw(
+                    t, r, generation[i], fitness[i], self._genome_bytes(i, generation[i])))
                 self.sent["broadcast"] += 1
                 flags = P.BROADCAST_SENT
             else:
