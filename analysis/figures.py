@@ -21,6 +21,16 @@ DPI = 110
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
+def _finish(fig, ax, title: str, path: Path) -> None:
+    """Title, grid and legend of a one-axes figure, then write it and free it."""
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
 def median_curve(runs: Sequence[np.ndarray]) -> Curve:
     """(generations, median, Q1, Q3) of F_s over runs, per generation.
 
@@ -51,12 +61,7 @@ def fitness_curves(series: Mapping[str, Sequence[np.ndarray]], path: Path, title
         ax.fill_between(generations, q1, q3, color=line.get_color(), alpha=0.2, lw=0)
     ax.set_xlabel("generation")
     ax.set_ylabel("swarm fitness $F_s$ (median, IQR band)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _finish(fig, ax, title, path)
 
 
 def measure_boxes(
@@ -117,9 +122,4 @@ def loss_curves(
                     label=selection)
     ax.set_xlabel("packet loss probability")
     ax.set_ylabel(f"{measure} (median, IQR)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _finish(fig, ax, title, path)

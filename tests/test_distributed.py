@@ -62,12 +62,12 @@ def test_separate_broker_and_realtime_clock(tmp_path):
     assert rt["stale"] >= 0 and rt["broadcasts"] > 0
 
 
-def launch_cli(tmp_path, *args):
+def launch_cli(tmp_path, *args, cfg=None):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "swarmevo", "run", "--mode", "distributed", "--out", str(out),
            "--quiet", *args]
     conf = tmp_path / "c.toml"
-    conf.write_text(small(steps=4000).to_toml())
+    conf.write_text((cfg or small(steps=4000)).to_toml())
     proc = subprocess.Popen(cmd + ["--config", str(conf)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     return proc, out
@@ -144,12 +144,7 @@ def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
 
 
 def test_broker_killed_is_restarted_and_robots_evolve_meanwhile(tmp_path):
-    out = tmp_path / "run"
-    conf = tmp_path / "c.toml"
-    conf.write_text(small(steps=5000, broker_in="separate").to_toml())
-    proc = subprocess.Popen([sys.executable, "-m", "swarmevo", "run", "--out", str(out),
-                             "--quiet", "--config", str(conf)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    proc, out = launch_cli(tmp_path, cfg=small(steps=5000, broker_in="separate"))
     try:
         wait_for(lambda: rows(out) >= 10, 120, "the first generations")
         kill_one(str(out), " -m comms ")
