@@ -57,7 +57,8 @@ class RecorderNode:
         self.signing = signing
         self.subs = [mailbox.subscribe(session, keys.telemetry("*"), "telemetry",
                                        self._authentic if signing else None),
-                     mailbox.subscribe(session, keys.state, "state"),
+                     mailbox.subscribe(session, keys.state, "state",
+                                       auth.checker(signing.world()) if signing else None),
                      mailbox.subscribe(session, keys.end, "end"),
                      mailbox.subscribe(session, keys.stats_all, "stats"),
                      mailbox.watch(session, keys.alive("robots", "*"), "alive-robots"),
@@ -75,8 +76,8 @@ class RecorderNode:
                                                                        payload, tag)
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
-        if tag == "rejected":
-            self.received["telemetry"] += 1
+        if tag == "rejected":  # a TELEMETRY not from its robot, or a STATE not from the world
+            self.received["state" if key == self.keys.state else "telemetry"] += 1
             self.foreign += 1
             return
         try:

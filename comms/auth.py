@@ -1,6 +1,7 @@
 """Who may speak for a robot.
 
-Every message a robot publishes (ACT, BROADCAST, TELEMETRY) carries, as its zenoh attachment, a
+Every message a robot publishes (ACT, BROADCAST, TELEMETRY), and the world's STATE (tagged with
+world key = BLAKE2b(b"world", key=run secret, digest_size=32)), carries, as its zenoh attachment, a
 16-byte keyed BLAKE2b MAC of the payload, BLAKE2b(payload, key=robot key, digest_size=16), with
 robot key = BLAKE2b(b"robot/<id>", key=run secret, digest_size=32). Keyed BLAKE2b is a MAC in one
 pass, about half the cost of HMAC-SHA256 (0.8 vs 1.8 us here), on a robot's every message.
@@ -16,6 +17,7 @@ import hmac
 import json
 import os
 import secrets
+from collections.abc import Callable
 from pathlib import Path
 
 TAG_BYTES = 16
@@ -29,12 +31,22 @@ def robot_key(run_secret: bytes, robot: int) -> bytes:
     return hashlib.blake2b(f"robot/{robot}".encode(), key=run_secret, digest_size=32).digest()
 
 
+def world_key(run_secret: bytes) -> bytes:
+    """The key of the world's STATE tags: known to the world, the broker and the recorder."""
+    return hashlib.blake2b(b"world", key=run_secret, digest_size=32).digest()
+
+
 def sign(key: bytes, payload: bytes) -> bytes:
     return hashlib.blake2b(payload, key=key, digest_size=TAG_BYTES).digest()
 
 
 def verify(key: bytes, payload: bytes, tag: bytes) -> bool:
     return hmac.compare_digest(sign(key, payload), tag)
+
+
+def checker(key: bytes) -> Callable[[str, bytes, bytes | None], bool]:
+    """check(zenoh key, payload, tag or None) for messages of one signer (Mailbox.subscribe)."""
+    return lambda _key, payload, tag: tag is not None and verify(key, payload, tag)
 
 
 def write_secret_file(path: Path, *, run_secret: bytes | None = None,
@@ -64,6 +76,12 @@ class Keys:
         if "run" in body:
             return Keys(run_secret=bytes.fromhex(body["run"]))
         return Keys(robots={int(i): bytes.fromhex(k) for i, k in body["robots"].items()})
+
+    def world(self) -> bytes:
+        """The world's key (a node holding the run secret only)."""
+        if self._run is None:
+            raise KeyError("no run secret: only robot keys")
+        return world_key(self._run)
 
     def __call__(self, robot: int) -> bytes:
         key = self._robots.get(robot)

@@ -26,7 +26,7 @@ def genome_length(task: str) -> int:
 
 
 class BrokerNode:
-    tags = ("state", "end", "alive-world")
+    tags = ("state", "rejected", "end", "alive-world")
 
     def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
                  signing: auth.Keys | None = None) -> None:
@@ -59,7 +59,8 @@ class BrokerNode:
         self._signing = signing
         self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
         self.subs = [self.broadcasts.subscriber,
-                     mailbox.subscribe(session, keys.state, "state"),
+                     mailbox.subscribe(session, keys.state, "state",
+                                       auth.checker(signing.world()) if signing else None),
                      mailbox.subscribe(session, keys.end, "end"),
                      mailbox.watch(session, keys.alive("world"), "alive-world")]
 
@@ -86,6 +87,9 @@ class BrokerNode:
         try:
             if tag == "state":
                 self._on_state(P.State.decode(payload))
+            elif tag == "rejected":  # a STATE not from the world
+                self.received["state"] += 1
+                self.foreign += 1
             elif tag == "end":
                 P.decode_json(payload, P.Kind.END)
                 self.ended = True

@@ -74,25 +74,27 @@ class Mailbox:
 
     def handler(self, tag: str, verify: Callable[[str, bytes, bytes | None], bool] | None = None
                 ) -> Callable[[zenoh.Sample], None]:
+        def item(sample: zenoh.Sample) -> tuple:
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if verify is not None:
+                att = sample.attachment
+                if not verify(key, payload, None if att is None else att.to_bytes()):
+                    return ("rejected", key, b"", sample.kind)
+            return (tag, key, payload, sample.kind)
+
         if not self.direct:
             put = self._q.put
 
             def on_sample(sample: zenoh.Sample) -> None:
-                key, payload = str(sample.key_expr), sample.payload.to_bytes()
-                if verify is not None:
-                    att = sample.attachment
-                    if not verify(key, payload, None if att is None else att.to_bytes()):
-                        put(("rejected", key, b"", sample.kind))
-                        return
-                put((tag, key, payload, sample.kind))
+                put(item(sample))
 
             return on_sample
         lock = self.lock
 
         def on_direct(sample: zenoh.Sample) -> None:
-            item = (tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind)
+            got = item(sample)
             with lock:
-                self.dispatch(item)
+                self.dispatch(got)
 
         return on_direct
 
@@ -123,7 +125,8 @@ class Mailbox:
     def subscribe(self, session: zenoh.Session, key: str, tag: str,
                   verify: Callable[[str, bytes, bytes | None], bool] | None = None
                   ) -> zenoh.Subscriber:
-        """verify(key, payload, attachment) (queued mode only): False -> a ("rejected", ...) item."""
+        """verify(key, payload, attachment), in zenoh's thread: False -> a ("rejected", key, b"",
+        kind) item instead."""
         return session.declare_subscriber(key, direct_callback(self.handler(tag, verify)))
 
     def watch(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:

@@ -1,11 +1,13 @@
-"""A session that is not a robot's owner cannot speak for it: forged but well-formed ACT,
-BROADCAST and TELEMETRY messages, timed from the run's own world/state, are rejected and counted,
-and the run's records stay exactly those of the inline mode."""
+"""A session that is not a robot's owner cannot speak for it, nor for the world: forged but
+well-formed ACT, BROADCAST, TELEMETRY and STATE messages, timed from the run's own world/state,
+are rejected and counted, and the run's records stay exactly those of the inline mode."""
 
 import json
 import subprocess
 import sys
 import time
+
+import numpy as np
 
 from comms import protocol as P
 from comms.session import open_session, publisher
@@ -43,10 +45,18 @@ def test_forged_robot_messages_are_rejected(tmp_path):
         acts = [publisher(session, keys.act(i)) for i in range(6)]
         casts = [publisher(session, keys.broadcast(i)) for i in range(6)]
         tele = [publisher(session, keys.telemetry(i)) for i in range(6)]
+        state = publisher(session, keys.state)
 
         def on_state(sample):
-            t = P.peek_tick(sample.payload.to_bytes())
+            if sample.attachment is None:  # our own forged STATE, delivered to us too
+                return
+            genuine = P.State.decode(sample.payload.to_bytes())
+            t = genuine.tick
             forged["state"] += 1
+            # STATE(t + 1) ahead of the world's, announcing that nobody acted, broadcast or
+            # finished a generation at t: believed, it would change routing and records.
+            state.put(P.State(t + 1, np.zeros_like(genuine.flags), genuine.poses,
+                              genuine.food).encode())
             for i in range(6):
                 acts[i].put(P.encode_act(t, i, P.BROADCAST_SENT, 1.0, 1.0))
                 casts[i].put(P.encode_broadcast(t, i, 0, 1e9, [5.0] * 38))

@@ -68,6 +68,7 @@ class WorldNode:
 
         self.sense_pubs = [publisher(session, keys.sense(i)) for i in range(self.n)]
         self.state_pub = publisher(session, keys.state)
+        self._world_key = signing.world() if signing else None
         self.end_pub = publisher(session, keys.end)
         self.progress_pub = publisher(session, keys.progress)
         self.stats_pub = publisher(session, keys.stats("world", "world"))
@@ -182,7 +183,10 @@ class WorldNode:
             self._recount()
         for i, payload in zip(live, payloads, strict=True):
             self.sense_pubs[i].put(payload)
-        self.state_pub.put(state)
+        if self._world_key is None:
+            self.state_pub.put(state)
+        else:
+            self.state_pub.put(state, attachment=auth.sign(self._world_key, state))
         self.sent["state"] += 1
         self.sent["sense"] += len(live)
 
