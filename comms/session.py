@@ -6,6 +6,7 @@ passes a zenoh config file of their own (which then decides endpoints, scouting,
 
 import ctypes
 import json
+import os
 import queue
 import socket
 import threading
@@ -17,6 +18,18 @@ import zenoh
 from comms import auth
 
 BLOCK = zenoh.CongestionControl.BLOCK
+
+# zenoh runs its I/O on five tokio runtimes (rx, tx, acc, net, app) of a thread or two each, so a
+# message crosses threads (socket readiness, reader, writer) and every hop is a thread wake-up.
+# With one process per robot on two cores those wake-ups were the largest cost: one worker
+# thread for all of them raised bench/bare_loop.py (50 processes) from ~240 to ~440 ticks/s.
+# A router keeps its writer (tx) on a thread of its own: it forwards other sessions' traffic,
+# and a forward that waits for queue space (congestion control BLOCK) must not stop the thread
+# that frees it (measured: under a flood of garbage the router stalled 5 s, then dropped a
+# link). A client only writes its own bounded per-tick messages. A ZENOH_RUNTIME set by the
+# user wins.
+RUNTIME = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
+ROUTER_RUNTIME = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
 
 
 def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[str] | tuple = (),
@@ -37,7 +50,16 @@ def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[s
 def open_session(mode: str = "client", connect: list[str] | tuple = (),
                  listen: list[str] | tuple = (), config_file: Path | None = None) -> zenoh.Session:
     zenoh.try_init_log_from_env()
-    return zenoh.open(config(mode, connect, listen, config_file))
+    conf = config(mode, connect, listen, config_file)
+    if "ZENOH_RUNTIME" in os.environ:
+        return zenoh.open(conf)
+    # zenoh reads it once, when the process first opens a session; the environment children
+    # inherit stays as it was.
+    os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME if mode == "router" else RUNTIME
+    try:
+        return zenoh.open(conf)
+    finally:
+        del os.environ["ZENOH_RUNTIME"]
 
 
 def free_port(host: str = "127.0.0.1") -> int:

@@ -20,7 +20,7 @@ import numpy as np
 
 from comms import protocol as P
 from comms.node import genome_length
-from comms.session import open_session
+from comms.session import BLOCK, open_session
 from swarmevo.config import config_from_dict
 from tests.helpers import cmdline, listening, processes_mentioning, wait_for
 
@@ -140,8 +140,9 @@ class Garbage:
 
 def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable[[], bool],
           min_messages: int) -> int:
-    """Publish garbage until `done()` and at least `min_messages` are out; paced by the run's own
-    progress (a round per progress report seen). Returns the number published."""
+    """Publish garbage from the run's first progress report (every node is up then) until
+    `done()` and at least `min_messages` are out; paced by the run's own progress (a round per
+    progress report seen). Returns the number published."""
     keys = P.Keys(run_id)
     session = open_session("client", [endpoint])
     tick = [0]
@@ -160,10 +161,12 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
     sent = 0
     try:
         session.declare_subscriber(keys.progress, on_progress)
+        while not (advanced.wait(0.1) or done()):
+            pass
         while not done():
             for _ in range(4):
                 for key, payload in garbage.messages(keys, tick[0]):
-                    session.put(key, payload)
+                    session.put(key, payload, congestion_control=BLOCK)
                     sent += 1
             session.delete(keys.broadcast(int(garbage.rng.integers(ROBOTS))))
             if sent >= min_messages:
