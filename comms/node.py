@@ -9,6 +9,7 @@ inboxes are sent.
 
 import sys
 import time
+from hmac import compare_digest
 from typing import Any
 
 import numpy as np
@@ -58,6 +59,8 @@ class BrokerNode:
         self._genomes = np.zeros((self.n, self.genes))
         self._signing = signing
         self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
+        self._sender_by_key = {keys.broadcast(i): i for i in range(self.n)}
+        self._robot_keys = [signing(i) for i in range(self.n)] if signing else None
         self.subs = [self.broadcasts.subscriber,
                      mailbox.subscribe(session, keys.state, "state",
                                        auth.checker(signing.world()) if signing else None),
@@ -66,22 +69,19 @@ class BrokerNode:
 
     def take_broadcasts(self) -> None:
         """Broadcasts wait in a zenoh channel (no Python call per message in the receiving
-        thread) and are taken here, when a tick is about to be routed."""
+        thread) and are taken here, when a tick is about to be routed: one tight loop, since
+        ~N of them come every tick."""
+        sender_of, keys, sign = self._sender_by_key, self._robot_keys, auth.sign
         for key, payload, tag in self.broadcasts.drain():
-            rid = self._sender_of(key)
+            rid = sender_of.get(key)
             if rid is None:
                 self.received["broadcast"] += 1
                 self.malformed += 1
-            elif self._signing is not None and (tag is None or not auth.verify(
-                    self._signing(rid), payload, tag)):
+            elif keys is not None and (tag is None or not compare_digest(
+                    sign(keys[rid], payload), tag)):
                 self._on_forged()
             else:
                 self._on_broadcast(rid, payload)
-
-    def _sender_of(self, key: str) -> int | None:
-        """The id in robot/<id>/broadcast (the subscription's `*`), or None if not 0..n-1."""
-        rid = key.rsplit("/", 2)[-2]
-        return int(rid) if rid.isdigit() and int(rid) < self.n else None
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
@@ -105,11 +105,12 @@ class BrokerNode:
         tick = P.peek_tick(payload)
         if self.lockstep and tick < (self.next_tick or 0):
             return
-        slot = self.pending.setdefault(tick if self.lockstep else 0, {})
+        slot = self.pending.get(tick if self.lockstep else 0)
+        if slot is None:
+            slot = self.pending[tick if self.lockstep else 0] = {}
         old = slot.get(rid)
-        if old is not None and not self._keep_new(rid, old, payload):
-            return
-        slot[rid] = payload
+        if old is None or self._keep_new(rid, old, payload):
+            slot[rid] = payload
 
     def _keep_new(self, rid: int, old: bytes, new: bytes) -> bool:
         """Two payloads in one slot (garbage, or realtime's newer one): the new one replaces the
