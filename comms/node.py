@@ -57,7 +57,6 @@ class BrokerNode:
         self._generation = np.zeros(self.n, dtype=np.int64)
         self._fitness = np.zeros(self.n)
         self._genomes = np.zeros((self.n, self.genes))
-        self._signing = signing
         self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
         self._sender_by_key = {keys.broadcast(i): i for i in range(self.n)}
         self._robot_keys = [signing(i) for i in range(self.n)] if signing else None
