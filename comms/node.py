@@ -69,18 +69,36 @@ class BrokerNode:
     def take_broadcasts(self) -> None:
         """Broadcasts wait in a zenoh channel (no Python call per message in the receiving
         thread) and are taken here, when a tick is about to be routed: one tight loop, since
-        ~N of them come every tick."""
-        sender_of, keys, sign = self._sender_by_key, self._robot_keys, auth.sign
+        ~N of them come every tick. Each is kept raw in its tick's slot until that tick is
+        routed, then decoded with the others at once."""
+        sender_of, keys, sign, peek = self._sender_by_key, self._robot_keys, auth.sign, P.peek_tick
+        pending, lockstep, floor = self.pending, self.lockstep, self.next_tick or 0
+        taken = forged = malformed = 0
         for key, payload, tag in self.broadcasts.drain():
+            taken += 1
             rid = sender_of.get(key)
             if rid is None:
-                self.received["broadcast"] += 1
-                self.malformed += 1
-            elif keys is not None and (tag is None or not compare_digest(
-                    sign(keys[rid], payload), tag)):
-                self._on_forged()
+                malformed += 1
+                continue
+            if keys is not None and (tag is None or not compare_digest(sign(keys[rid], payload),
+                                                                       tag)):
+                forged += 1
+                continue
+            if lockstep:
+                tick = peek(payload)
+                if tick < floor:
+                    continue
             else:
-                self._on_broadcast(rid, payload)
+                tick = 0
+            slot = pending.get(tick)
+            if slot is None:
+                slot = pending[tick] = {}
+            old = slot.get(rid)
+            if old is None or self._keep_new(rid, old, payload):
+                slot[rid] = payload
+        self.received["broadcast"] += taken
+        self.foreign += forged
+        self.malformed += malformed
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
@@ -97,19 +115,6 @@ class BrokerNode:
         except P.MalformedMessage:
             self.malformed += 1
         self.lock.notify_all()
-
-    def _on_broadcast(self, rid: int, payload: bytes) -> None:
-        """Kept raw until its tick is routed; decoded then, all senders at once."""
-        self.received["broadcast"] += 1
-        tick = P.peek_tick(payload)
-        if self.lockstep and tick < (self.next_tick or 0):
-            return
-        slot = self.pending.get(tick if self.lockstep else 0)
-        if slot is None:
-            slot = self.pending[tick if self.lockstep else 0] = {}
-        old = slot.get(rid)
-        if old is None or self._keep_new(rid, old, payload):
-            slot[rid] = payload
 
     def _keep_new(self, rid: int, old: bytes, new: bytes) -> bool:
         """Two payloads in one slot (garbage, or realtime's newer one): the new one replaces the
@@ -134,13 +139,10 @@ class BrokerNode:
                 and r["count"] == self.genes and r["sender"] == rid
                 and bool(np.isfinite(r["fitness"])) and bool(np.isfinite(r["genome"]).all()))
 
-    def _on_forged(self) -> None:
-        self.received["broadcast"] += 1
-        self.foreign += 1
-
     def _decode_broadcasts(self, got: dict[int, bytes], wanted: np.ndarray) -> np.ndarray:
         """Fill generation/fitness/genomes rows of valid broadcasts; returns who broadcast."""
-        senders = [i for i in np.flatnonzero(wanted) if i in got]
+        wanted_ids = wanted.tolist()
+        senders = sorted(i for i in got if wanted_ids[i])
         rec, index = P.decode_many([got[i] for i in senders], self._dtype, P.Kind.BROADCAST,
                                    self.genes)
         ids = np.asarray(senders, dtype=np.int64)[index]
