@@ -30,11 +30,16 @@ BLOCK = zenoh.CongestionControl.BLOCK
 # user wins.
 RUNTIME = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
 ROUTER_RUNTIME = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
+# zenoh's reader takes a zeroed buffer of the batch size for every batch it reads when none is
+# free (memset was ~3 % of the world process's time with the default 64 KiB). Our messages are
+# well under 16 KiB (a larger one is fragmented and put together again by zenoh); measured: the
+# world's CPU per tick 1-8 % lower in 5 A/B pairs.
+BATCH_BYTES = 16384
 
 
 def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[str] | tuple = (),
            config_file: Path | None = None) -> zenoh.Config:
-    """A zenoh Config; without config_file: multicast and gossip scouting off."""
+    """A zenoh Config; without config_file: multicast and gossip scouting off, 16 KiB batches."""
     conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     if connect:
@@ -44,6 +49,8 @@ def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[s
     if not config_file:
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
+        conf.insert_json5("transport/link/tx/batch_size", str(BATCH_BYTES))
+        conf.insert_json5("transport/link/rx/buffer_size", str(BATCH_BYTES))
     return conf
 
 
