@@ -4,11 +4,12 @@ For 50 robots at 1, 5, 10 and 50 robots per process: a real `swarmevo` lockstep 
 best, recording off) and bench/bare_loop.py's sense/act loop (same router placement, same message
 sizes), interleaved, printing both rates and their ratio.
 
-    python bench/distributed_throughput.py [--steps 2000] [--layouts 1,5,10,50]
+    python bench/distributed_throughput.py [--steps 2000] [--layouts 1,5,10,50] [--repeat 3]
 """
 
 import argparse
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -39,15 +40,25 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--layouts", default="1,5,10,50")
     p.add_argument("--broker-in", default="world", choices=("world", "separate"))
+    p.add_argument("--repeat", type=int, default=1,
+                   help="measure each layout this many times, interleaved (this machine's rate "
+                        "moves ±15 %% between runs); the last row of a layout is the median")
     a = p.parse_args()
     print(f"{'robots/process':>14} {'swarmevo ticks/s':>17} {'bare ticks/s':>13} {'ratio':>6}"
           f" {'start-up s':>10}")
     for k in (int(x) for x in a.layouts.split(",")):
-        s = real(k, a.steps, {"broker_in": a.broker_in})
-        b = bare(k, a.steps)
-        r = s["ticks_per_s"]
-        print(f"{k:>14} {r:>17.1f} {b:>13.1f} {r / b:>6.2f} "
-              f"{s['launcher_wall_s'] - s['wall_s']:>10.1f}", flush=True)
+        rates, floors = [], []
+        for _ in range(a.repeat):
+            s = real(k, a.steps, {"broker_in": a.broker_in})
+            b = bare(k, a.steps)
+            r = s["ticks_per_s"]
+            rates.append(r)
+            floors.append(b)
+            print(f"{k:>14} {r:>17.1f} {b:>13.1f} {r / b:>6.2f} "
+                  f"{s['launcher_wall_s'] - s['wall_s']:>10.1f}", flush=True)
+        if a.repeat > 1:
+            r, b = statistics.median(rates), statistics.median(floors)
+            print(f"{'median':>14} {r:>17.1f} {b:>13.1f} {r / b:>6.2f}", flush=True)
 
 
 if __name__ == "__main__":
