@@ -90,7 +90,8 @@ class Mailbox:
         self.direct = direct
         self._early: list[tuple] = []
         self.dispatch: Callable[[tuple], None] = self._early.append
-        self.lock = threading.Condition(threading.RLock())
+        self._rlock = threading.RLock()
+        self.lock = threading.Condition(self._rlock)
 
     def start(self, dispatch: Callable[[tuple], None]) -> None:
         """Direct mode: from now on call dispatch; first replay what arrived before (liveliness
@@ -133,7 +134,7 @@ class Mailbox:
         """Direct mode's fast path: fn(payload) under the lock, for a key bound to one id.
         With auth_key, a payload whose attachment is not its tag (comms/auth.py) goes to
         on_reject instead."""
-        lock = self.lock
+        lock = self._rlock  # the Condition's own lock, taken without its Python-level wrapper
 
         def on_payload(sample: zenoh.Sample) -> None:
             if not hasattr(_thread, "kept"):

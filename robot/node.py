@@ -10,6 +10,7 @@ import math
 import struct
 import sys
 import time
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -69,8 +70,8 @@ class RobotNode:
         self._missing: dict[int, int] = {}
         self._genomes: list[tuple[int, bytes]] = [(-1, b"")] * len(ids)
         self.subs = [s for i, r in enumerate(ids) for s in (
-            mailbox.subscribe_payload(session, keys.sense(r), lambda p, i=i: self._on_sense(i, p)),
-            mailbox.subscribe_payload(session, keys.inbox(r), lambda p, i=i: self._on_inbox(i, p)))]
+            mailbox.subscribe_payload(session, keys.sense(r), partial(self._on_sense, i)),
+            mailbox.subscribe_payload(session, keys.inbox(r), partial(self._on_inbox, i)))]
         self.subs += [mailbox.subscribe(session, keys.end, "end"),
                       mailbox.watch(session, keys.alive("world"), "alive-world")]
         # Declared after the subscribers, so whoever sees a token can already reach the robot.

@@ -11,6 +11,7 @@ import math
 import struct
 import sys
 import time
+from functools import partial
 from typing import Any, Protocol
 
 import numpy as np
@@ -73,7 +74,7 @@ class WorldNode:
         self.progress_pub = publisher(session, keys.progress)
         self.stats_pub = publisher(session, keys.stats("world", "world"))
         self.subs = [mailbox.subscribe_payload(session, keys.act(i),
-                                               lambda p, i=i: self._on_act(i, p),
+                                               partial(self._on_act, i),
                                                signing(i) if signing else None, self._on_forged)
                      for i in range(self.n)]
         self.subs += [mailbox.watch(session, keys.alive("robot", "*"), "alive-robot"),
