@@ -29,10 +29,12 @@ def load(path: Path) -> dict[str, Any]:
     return doc
 
 
-def join(args: argparse.Namespace, listen: list[str] = ()) -> tuple[dict[str, Any], Any, Any]:
+def join(args: argparse.Namespace, listen: list[str] = (),
+         bounded_output: bool = False) -> tuple[dict[str, Any], Any, Any]:
     """What every node does first: SIGTERM -> SystemExit, read the config, open the session
-    (a client of the run's router, or the router itself when `listen` is given).
-    Returns (config dict, protocol.Keys, zenoh session); close the session in `finally`."""
+    (a client of the run's router, or the router itself when `listen` is given; bounded_output
+    as in session.open_session). Returns (config dict, protocol.Keys, zenoh session); close the
+    session in `finally`."""
     from comms.protocol import Keys
     from comms.session import open_session
 
@@ -40,7 +42,7 @@ def join(args: argparse.Namespace, listen: list[str] = ()) -> tuple[dict[str, An
     doc = load(args.config)
     keys = Keys(args.run_id)
     session = open_session("router" if listen else "client", args.connect, listen,
-                           config_file=args.zenoh_config)
+                           config_file=args.zenoh_config, bounded_output=bounded_output)
     return doc, keys, session
 
 

@@ -21,25 +21,31 @@ BLOCK = zenoh.CongestionControl.BLOCK
 
 # zenoh runs its I/O on five tokio runtimes (rx, tx, acc, net, app) of a thread or two each, so a
 # message crosses threads (socket readiness, reader, writer) and every hop is a thread wake-up.
-# With one process per robot on two cores those wake-ups were the largest cost: one worker
-# thread for all of them raised bench/bare_loop.py (50 processes) from ~240 to ~440 ticks/s.
-# A router keeps its writer (tx) on a thread of its own: it forwards other sessions' traffic,
-# and a forward that waits for queue space (congestion control BLOCK) must not stop the thread
-# that frees it (measured: under a flood of garbage the router stalled 5 s, then dropped a
-# link). A client only writes its own bounded per-tick messages. A ZENOH_RUNTIME set by the
-# user wins.
-RUNTIME = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
-ROUTER_RUNTIME = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
+# With one process per robot on two cores those wake-ups were the largest cost. SHARED_THREAD
+# runs all of them on one worker thread (bench/bare_loop.py, 50 processes: ~240 -> ~440
+# ticks/s). It is only for a session whose bursts of output are small and bounded (a robot
+# process hosting a few robots): a put that waits for queue space (congestion control BLOCK)
+# would stop the very thread that frees it. Measured: a process of 200 robots stalled until the
+# world's deadline twice in 300 ticks, and a router under a flood of garbage stalled 5 s and
+# dropped a link. Every other session keeps its writer (tx) on a thread of its own
+# (WRITER_THREAD). A ZENOH_RUNTIME set by the user wins.
+SHARED_THREAD = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
+WRITER_THREAD = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
+# A robot process hosting up to this many robots puts ~0.5 KB a robot per tick: bounded output.
+BOUNDED_ROBOTS = 16
 # zenoh's reader takes a zeroed buffer of the batch size for every batch it reads when none is
 # free (memset was ~3 % of the world process's time with the default 64 KiB). Our messages are
 # well under 16 KiB (a larger one is fragmented and put together again by zenoh); measured: the
-# world's CPU per tick 1-8 % lower in 5 A/B pairs.
+# world's CPU per tick 1-8 % lower in 5 A/B pairs. The data queue holds 16 such batches (lazily
+# allocated) instead of 2, so a tick's burst of puts fits.
 BATCH_BYTES = 16384
+DATA_QUEUE_BATCHES = 16
 
 
 def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[str] | tuple = (),
            config_file: Path | None = None) -> zenoh.Config:
-    """A zenoh Config; without config_file: multicast and gossip scouting off, 16 KiB batches."""
+    """A zenoh Config; without config_file: multicast and gossip scouting off, 16 KiB batches,
+    16 of them queued."""
     conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     if connect:
@@ -51,18 +57,22 @@ def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[s
         conf.insert_json5("scouting/gossip/enabled", "false")
         conf.insert_json5("transport/link/tx/batch_size", str(BATCH_BYTES))
         conf.insert_json5("transport/link/rx/buffer_size", str(BATCH_BYTES))
+        conf.insert_json5("transport/link/tx/queue/size/data", str(DATA_QUEUE_BATCHES))
     return conf
 
 
 def open_session(mode: str = "client", connect: list[str] | tuple = (),
-                 listen: list[str] | tuple = (), config_file: Path | None = None) -> zenoh.Session:
+                 listen: list[str] | tuple = (), config_file: Path | None = None,
+                 bounded_output: bool = False) -> zenoh.Session:
+    """bounded_output: the process only ever puts a small burst per message it receives (see
+    SHARED_THREAD); it then runs zenoh on one thread. The first session a process opens decides."""
     zenoh.try_init_log_from_env()
     conf = config(mode, connect, listen, config_file)
     if "ZENOH_RUNTIME" in os.environ:
         return zenoh.open(conf)
     # zenoh reads it once, when the process first opens a session; the environment children
     # inherit stays as it was.
-    os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME if mode == "router" else RUNTIME
+    os.environ["ZENOH_RUNTIME"] = SHARED_THREAD if bounded_output else WRITER_THREAD
     try:
         return zenoh.open(conf)
     finally:

@@ -18,7 +18,7 @@ import zenoh
 
 from comms import auth, runfile, streams
 from comms import protocol as P
-from comms.session import Mailbox, is_put, publisher, router_lost
+from comms.session import BOUNDED_ROBOTS, Mailbox, is_put, publisher, router_lost
 from robot.config import RobotConfig
 from robot.medea import RobotBatch
 
@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         ids = parse_ids(args.ids)
     except ValueError as e:
         p.error(str(e))
-    doc, keys, session = runfile.join(args)
+    doc, keys, session = runfile.join(args, bounded_output=len(ids) <= BOUNDED_ROBOTS)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:

@@ -25,10 +25,6 @@ def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
     })
 
 
-
-
-
-
 @pytest.mark.parametrize("per_process, loss", [(1, 0.0), (5, 0.3), (1, 0.3), (5, 0.0)])
 def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, per_process, loss):
     cfg = small(loss=loss, per_process=per_process)
