@@ -36,7 +36,7 @@ def burn(us: float) -> None:
 
 
 def robot(endpoint: str, first: int, last: int, broadcast: bool, work_us: float = 0.0) -> None:
-    session = open_session("client", [endpoint], bounded_output=last - first < BOUNDED_ROBOTS)
+    session = open_session("client", [endpoint], bounded_output=last - first + 1 <= BOUNDED_ROBOTS)
     done = threading.Event()
     lock = threading.Lock()
     acts = {i: publisher(session, f"bare/robot/{i}/act") for i in range(first, last + 1)}

@@ -19,6 +19,7 @@ import os
 import secrets
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 TAG_BYTES = 16
 
@@ -42,6 +43,14 @@ def sign(key: bytes, payload: bytes) -> bytes:
 
 def verify(key: bytes, payload: bytes, tag: bytes) -> bool:
     return hmac.compare_digest(sign(key, payload), tag)
+
+
+def put(publisher: Any, payload: bytes, key: bytes | None) -> None:
+    """Publish payload, tagged with key when the run authenticates (key not None)."""
+    if key is None:
+        publisher.put(payload)
+    else:
+        publisher.put(payload, attachment=sign(key, payload))
 
 
 def checker(key: bytes) -> Callable[[str, bytes, bytes | None], bool]:

@@ -9,7 +9,6 @@ inboxes are sent.
 
 import sys
 import time
-from hmac import compare_digest
 from typing import Any
 
 import numpy as np
@@ -71,7 +70,7 @@ class BrokerNode:
         thread) and are taken here, when a tick is about to be routed: one tight loop, since
         ~N of them come every tick. Each is kept raw in its tick's slot until that tick is
         routed, then decoded with the others at once."""
-        sender_of, keys, sign, peek = self._sender_by_key, self._robot_keys, auth.sign, P.peek_tick
+        sender_of, keys, verify, peek = self._sender_by_key, self._robot_keys, auth.verify, P.peek_tick
         pending, lockstep, floor = self.pending, self.lockstep, self.next_tick or 0
         taken = forged = malformed = 0
         for key, payload, tag in self.broadcasts.drain():
@@ -80,8 +79,7 @@ class BrokerNode:
             if rid is None:
                 malformed += 1
                 continue
-            if keys is not None and (tag is None or not compare_digest(sign(keys[rid], payload),
-                                                                       tag)):
+            if keys is not None and (tag is None or not verify(keys[rid], payload, tag)):
                 forged += 1
                 continue
             if lockstep:

@@ -65,7 +65,6 @@ class RobotNode:
         self.broadcast_pubs = [publisher(session, keys.broadcast(r)) for r in ids]
         self.telemetry_pubs = [publisher(session, keys.telemetry(r)) for r in ids]
         self.stats_pub = publisher(session, keys.stats("robots", f"{ids[0]}-{ids[-1]}"))
-        self._ids_array = np.asarray(ids, dtype=np.int64)
         self._sense_struct = struct.Struct(f"<BBHIIIII{self.batch.n_sensors + 2}d")
         self._missing: dict[int, int] = {}
         self._genomes: list[tuple[int, bytes]] = [(-1, b"")] * len(ids)
@@ -213,10 +212,7 @@ class RobotNode:
 
     def _put(self, pub: zenoh.Publisher, i: int, payload: bytes) -> None:
         """Publish, tagged with robot i's key when the run authenticates robots."""
-        if self._keys is None:
-            pub.put(payload)
-        else:
-            pub.put(payload, attachment=auth.sign(self._keys[i], payload))
+        auth.put(pub, payload, None if self._keys is None else self._keys[i])
 
     def stats(self) -> dict:
         return {"role": "robots", "ids": [self.ids[0], self.ids[-1]], "robots": len(self.ids),

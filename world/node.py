@@ -184,10 +184,7 @@ class WorldNode:
             self._recount()
         for i, payload in zip(live, payloads, strict=True):
             self.sense_pubs[i].put(payload)
-        if self._world_key is None:
-            self.state_pub.put(state)
-        else:
-            self.state_pub.put(state, attachment=auth.sign(self._world_key, state))
+        auth.put(self.state_pub, state, self._world_key)
         self.sent["state"] += 1
         self.sent["sense"] += len(live)
 
