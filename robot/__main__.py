@@ -1,5 +1,5 @@
-"""python -m robot: the robot node. Small batches run the kernels uncompiled (no numba in
-memory); large ones compile them. Both give identical results."""
+"""python -m robot: the robot node. Small batches (robot.config.SMALL_BATCH) run the kernels
+uncompiled (no numba in memory); large ones compile them. Both give identical results."""
 
 import os
 import sys
@@ -18,7 +18,9 @@ def _batch_size(argv: list[str]) -> int:
     return 1
 
 
-if "SWARMEVO_JIT" not in os.environ and _batch_size(sys.argv[1:]) < 8:
+from robot.config import SMALL_BATCH  # noqa: E402  (imports no kernel)
+
+if "SWARMEVO_JIT" not in os.environ and _batch_size(sys.argv[1:]) < SMALL_BATCH:
     os.environ["SWARMEVO_JIT"] = "0"
 
 from robot.node import main  # noqa: E402

@@ -2,6 +2,10 @@
 
 from dataclasses import dataclass, field
 
+SMALL_BATCH = 8
+"""A robot process hosting fewer robots runs the numpy-free tick (robot/scalar.py) with the
+kernels uncompiled (no numba in memory); a larger one compiles them."""
+
 
 @dataclass(frozen=True)
 class RobotConfig:

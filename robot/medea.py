@@ -117,6 +117,8 @@ def _hear(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
 class RobotBatch:
     """k robots with global ids `ids`, each with its own generator in `rngs` (same order)."""
 
+    _hear = staticmethod(_hear)
+
     def __init__(self, ids: Sequence[int], n_sensors: int, task: str, selection_name: str,
                  config: RobotConfig, rngs: Sequence[np.random.Generator],
                  n_robots_total: int | None = None) -> None:
@@ -196,6 +198,19 @@ class RobotBatch:
         self.n_evaluating, self._due = _advance(self.remaining, self.evaluating, self.credited)
         return finished
 
+    def step_rows(self, tick: int, readings: Sequence[Sequence[float]],
+                  collected: Sequence[int]) -> list[GenerationRecord]:
+        """`step` with each robot's readings in one row: its sensors, then its odometry."""
+        values = np.array(readings, dtype=float)
+        s = self.n_sensors
+        return self.step(tick, values[:, :s], values[:, s:], np.array(collected, dtype=np.int64))
+
+    def outputs(self) -> tuple[list, list, list, list]:
+        """(actions, generation, fitness, evaluating) of the last step as Python lists, for
+        encoding; read only."""
+        return (self.actions.tolist(), self.generation.tolist(), self.fitness.tolist(),
+                self.evaluating.tolist())
+
     def _change_phase(self, i: int, tick: int, finished: list[GenerationRecord]) -> None:
         if self.evaluating[i]:
             self.evaluating[i] = False
@@ -219,7 +234,7 @@ class RobotBatch:
         self.genomes[i] = mutate(base, self.config.sigma, rng, self.config.gene_clip)
         self.generation[i] += 1
         self.fitness[i] = 0.0
-        self.previous[i] = 0.0
+        self.previous[i] = (0.0, 0.0)
         self.heard_n[i] = 0
         self.evaluating[i] = True
         self.remaining[i] = self._evaluation_length(rng)
@@ -234,7 +249,7 @@ class RobotBatch:
         """
         first = 0
         while True:
-            first, rejected = _hear(self.local_of, receivers, senders, generations, fit, genomes,
+            first, rejected = self._hear(self.local_of, receivers, senders, generations, fit, genomes,
                                     self.evaluating, self.heard_sender, self.heard_generation,
                                     self.heard_fitness, self.heard_genome, self.heard_n, first)
             self.rejected += rejected

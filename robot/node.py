@@ -19,10 +19,12 @@ import zenoh
 from comms import auth, runfile, streams
 from comms import protocol as P
 from comms.session import BOUNDED_ROBOTS, Mailbox, is_put, publisher, router_lost
-from robot.config import RobotConfig
+from robot.config import SMALL_BATCH, RobotConfig
 from robot.medea import RobotBatch
+from robot.scalar import ScalarRobots
 
 NEED_INBOX = P.ACT_RECEIVED | P.LISTENING | P.BROKER_UP
+_NO_INBOX: dict = {}
 
 
 def parse_ids(text: str) -> list[int]:
@@ -47,9 +49,10 @@ class RobotNode:
             raise ValueError(f"--ids must be within 0..{n - 1}")
         self.lockstep = run.get("clock", "lockstep") == "lockstep"
         seed = int(run["seed"])
-        self.batch = RobotBatch(ids, P.n_sensors(run["task"]), run["task"], run["selection"],
-                                RobotConfig(**doc["robot"]),
-                                [streams.robot_rng(seed, i, incarnation) for i in ids], n)
+        batch = ScalarRobots if len(ids) < SMALL_BATCH else RobotBatch
+        self.batch = batch(ids, P.n_sensors(run["task"]), run["task"], run["selection"],
+                           RobotConfig(**doc["robot"]),
+                           [streams.robot_rng(seed, i, incarnation) for i in ids], n)
         self.incarnation = incarnation
         self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
@@ -67,6 +70,7 @@ class RobotNode:
         self.stats_pub = publisher(session, keys.stats("robots", f"{ids[0]}-{ids[-1]}"))
         self._sense_struct = struct.Struct(f"<BBHIIIII{self.batch.n_sensors + 2}d")
         self._missing: dict[int, int] = {}
+        self._complete: list[int] = []
         self._genomes: list[tuple[int, bytes]] = [(-1, b"")] * len(ids)
         self.subs = [s for i, r in enumerate(ids) for s in (
             mailbox.subscribe_payload(session, keys.sense(r), partial(self._on_sense, i)),
@@ -114,7 +118,9 @@ class RobotNode:
             slots = self.senses[tick] = [None] * len(self.ids)
             self._missing[tick] = len(self.ids)
         if slots[i] is None:
-            self._missing[tick] -= 1
+            left = self._missing[tick] = self._missing[tick] - 1
+            if left == 0:
+                self._complete.append(tick)
         slots[i] = f
         self._step_ready()
 
@@ -136,15 +142,18 @@ class RobotNode:
             self._receive([m])
 
     def _step_ready(self) -> None:
-        while self.senses:
-            complete = [t for t, m in self._missing.items() if m == 0]
-            if not complete:
-                return
+        complete = self._complete
+        while complete:
             t = min(complete) if self.lockstep else max(complete)
             senses = self.senses[t]
             if self.lockstep:
-                inbox = self.inboxes.get(t - 1, {})
-                if any(f[5] & NEED_INBOX == NEED_INBOX and f[4] not in inbox for f in senses):
+                inbox = self.inboxes.get(t - 1, _NO_INBOX)
+                waiting = False
+                for f in senses:
+                    if f[5] & NEED_INBOX == NEED_INBOX and f[4] not in inbox:
+                        waiting = True
+                        break
+                if waiting:
                     if t == max(complete):
                         return
                     # The world moved on without our command for t (a broker that died
@@ -153,13 +162,20 @@ class RobotNode:
                     self.inboxes.pop(t - 1, None)
                     del self.senses[t]
                     del self._missing[t]
+                    complete.remove(t)
                     continue
                 if inbox:
                     self._receive([inbox[r] for r in self.ids if r in inbox])
-                self.inboxes.pop(t - 1, None)
-            for old in [k for k in self.senses if k <= t]:
-                del self.senses[old]
-                del self._missing[old]
+                    del self.inboxes[t - 1]
+            if len(self.senses) == 1:
+                self.senses.clear()
+                self._missing.clear()
+                complete.clear()
+            else:
+                for old in [k for k in self.senses if k <= t]:
+                    del self.senses[old]
+                    del self._missing[old]
+                complete[:] = [k for k in complete if k > t]
             self._step(t, senses)
 
     def _receive(self, inboxes: list[P.Inbox]) -> None:
@@ -175,32 +191,31 @@ class RobotNode:
 
     def _step(self, t: int, senses: list[tuple]) -> None:
         b = self.batch
-        s = b.n_sensors
-        values = np.array([f[8:] for f in senses])
-        finished = b.step(t, values[:, :s], values[:, s:],
-                          np.array([f[6] for f in senses], dtype=np.int64))
+        finished = b.step_rows(t, [f[8:] for f in senses], [f[6] for f in senses])
         self.last_tick = t
+        keys = self._keys
         done = set()
         for r in finished:
             i = self.local[r.robot]
-            self._put(self.telemetry_pubs[i], i,
-                      P.Telemetry(*r, incarnation=self.incarnation).encode())
+            auth.put(self.telemetry_pubs[i],
+                     P.Telemetry(*r, incarnation=self.incarnation).encode(),
+                     None if keys is None else keys[i])
             done.add(i)
         self.sent["telemetry"] += len(finished)
-        actions = b.actions.tolist()
-        generation = b.generation.tolist()
-        fitness = b.fitness.tolist()
-        for i, (r, evaluating) in enumerate(zip(self.ids, b.evaluating.tolist(), strict=True)):
-            if evaluating:
-                self._put(self.broadcast_pubs[i], i, P.encode_broadcast_raw(
-                    t, r, generation[i], fitness[i], self._genome_bytes(i, generation[i])))
+        actions, generation, fitness, evaluating = b.outputs()
+        for i, r in enumerate(self.ids):
+            key = None if keys is None else keys[i]
+            if evaluating[i]:
+                auth.put(self.broadcast_pubs[i], P.encode_broadcast_raw(
+                    t, r, generation[i], fitness[i], self._genome_bytes(i, generation[i])), key)
                 self.sent["broadcast"] += 1
                 flags = P.BROADCAST_SENT
             else:
                 flags = P.LISTENING
             if i in done:
                 flags |= P.GENERATION_DONE
-            self._put(self.act_pubs[i], i, P.encode_act(t, r, flags, actions[i][0], actions[i][1]))
+            action = actions[i]
+            auth.put(self.act_pubs[i], P.encode_act(t, r, flags, action[0], action[1]), key)
         self.sent["act"] += len(self.ids)
 
     def _genome_bytes(self, i: int, generation: int) -> bytes:
@@ -209,10 +224,6 @@ class RobotNode:
         if cached[0] != generation:
             cached = self._genomes[i] = (generation, P.genome_bytes(self.batch.genomes[i]))
         return cached[1]
-
-    def _put(self, pub: zenoh.Publisher, i: int, payload: bytes) -> None:
-        """Publish, tagged with robot i's key when the run authenticates robots."""
-        auth.put(pub, payload, None if self._keys is None else self._keys[i])
 
     def stats(self) -> dict:
         return {"role": "robots", "ids": [self.ids[0], self.ids[-1]], "robots": len(self.ids),

@@ -1,0 +1,110 @@
+"""The mEDEA batch for a few robots, its tick in plain Python: no numpy call per tick.
+
+A robot process hosting one robot spends more on numpy's per-call overhead, and on the cache
+that 50 such processes share, than on the arithmetic (measured at 50 robots, one per process:
+80-103 ticks/s with the array tick, 130-161 with a tick free of numpy). `ScalarRobots` keeps
+the per-tick state of `RobotBatch` in Python lists and steps it with the same float operations
+in the same order as the kernels, so both give bit-identical results (tests/test_scalar.py);
+phase changes, selection and deliveries are `RobotBatch`'s own.
+"""
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from robot.fitness import FORAGING
+from robot.medea import GenerationRecord, RobotBatch, _hear
+
+
+class ScalarRobots(RobotBatch):
+    """`RobotBatch` with `fitness`, `generation`, `start_tick`, `remaining`, `evaluating`,
+    `credited`, `previous` and `actions` as Python lists (rows of two for the last two);
+    `genomes` stays an array (changed once per generation), mirrored as rows of floats."""
+
+    _hear = staticmethod(_hear.py_func)  # takes `evaluating` as a list
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        for name in ("fitness", "generation", "start_tick", "remaining", "evaluating",
+                     "credited", "previous", "actions"):
+            setattr(self, name, getattr(self, name).tolist())
+        self._rows = self.genomes.tolist()
+
+    @property
+    def listening(self) -> np.ndarray:
+        return ~np.array(self.evaluating, dtype=bool)
+
+    def step(self, tick: int, sensors: np.ndarray, odometry: np.ndarray,
+             collected: np.ndarray) -> list[GenerationRecord]:
+        return self.step_rows(tick, np.hstack([sensors, odometry]).tolist(), collected.tolist())
+
+    def step_rows(self, tick: int, readings: Sequence[Sequence[float]],
+                  collected: Sequence[int]) -> list[GenerationRecord]:
+        if not self._started:
+            self.start_tick = [tick] * len(self.start_tick)
+            self._started = True
+        n_s = self.n_sensors
+        n_obstacle = min(8, n_s)
+        fit, credited = self.fitness, self.credited
+        for i, c in enumerate(credited):
+            if not c:
+                continue
+            if self.task == FORAGING:
+                fit[i] = fit[i] + collected[i]
+            else:
+                row = readings[i]
+                m = 1.0
+                for a in row[:n_obstacle]:
+                    m = min(m, a)
+                vr = row[n_s + 1]
+                fit[i] = fit[i] + row[n_s] * (1.0 - abs(vr)) * m
+        finished: list[GenerationRecord] = []
+        if self._due:
+            for i, left in enumerate(self.remaining):
+                if left <= 0:
+                    self._change_phase(i, tick, finished)
+        self._act(readings)
+        evaluating, remaining = self.evaluating, self.remaining
+        due = False
+        for i, ev in enumerate(evaluating):
+            left = remaining[i] - 1
+            remaining[i] = left
+            credited[i] = ev
+            if left <= 0:
+                due = True
+        self.n_evaluating = sum(evaluating)
+        self._due = due
+        return finished
+
+    def outputs(self) -> tuple[list, list, list, list]:
+        return self.actions, self.generation, self.fitness, self.evaluating
+
+    def _act(self, readings: Sequence[Sequence[float]]) -> None:
+        """controller.act on rows: the same sums, in the same order, as the kernel."""
+        n_s = self.n_sensors
+        n_in = n_s + 3
+        for i, ev in enumerate(self.evaluating):
+            if not ev:
+                self.actions[i] = [0.0, 0.0]
+                continue
+            g = self._rows[i]
+            x = readings[i]
+            p0, p1 = self.previous[i]
+            out = [0.0, 0.0]
+            for o in range(2):
+                base = o * n_in
+                z = 0.0
+                for w, v in zip(g[base:base + n_s], x, strict=False):
+                    z += w * v
+                z += g[base + n_s]
+                z += g[base + n_s + 1] * p0
+                z += g[base + n_s + 2] * p1
+                out[o] = math.tanh(z)
+            self.actions[i] = out
+            self.previous[i] = out
+
+    def _select(self, i: int, tick: int) -> GenerationRecord:
+        record = super()._select(i, tick)
+        self._rows[i] = self.genomes[i].tolist()
+        return record
