@@ -24,6 +24,7 @@ from world.config import WorldConfig
 from world.core import World
 
 PROGRESS_EVERY_S = 0.25
+_ACT_FLAGS = P.LISTENING | P.BROADCAST_SENT | P.GENERATION_DONE
 
 
 class Guest(Protocol):
@@ -63,9 +64,13 @@ class WorldNode:
         self.lock = mailbox.lock
         self._pending = 0
         self._sensed = np.zeros(self.n, dtype=bool)
-        self._actions = np.zeros((self.n, 2))
-        self._act_tick = np.full(self.n, -1, dtype=np.int64)
-        self._act_flags = np.zeros(self.n, dtype=np.uint8)
+        # Written by the ACT callbacks, ~N times a tick: Python lists (a numpy scalar access
+        # costs more than the rest of the callback); arrays are made from them once a tick.
+        self._expected = [False] * self.n  # alive and sent SENSE for the current tick
+        self._act_tick = [-1] * self.n
+        self._act_v = [(0.0, 0.0)] * self.n
+        self._act_flags = [0] * self.n
+        self._lockstep = self.clock == "lockstep"
 
         self.sense_pubs = [publisher(session, keys.sense(i)) for i in range(self.n)]
         self.state_pub = publisher(session, keys.state)
@@ -109,16 +114,15 @@ class WorldNode:
         if robot != rid:
             self.foreign += 1
             return
-        if tick <= self._act_tick[rid] or (self.clock == "lockstep" and tick != self.tick):
+        if tick <= self._act_tick[rid] or (self._lockstep and tick != self.tick):
             return
-        if tick == self.tick and self.alive[rid] and self._sensed[rid]:
+        if tick == self.tick and self._expected[rid]:
             self._pending -= 1
             if self._pending <= 0:
                 self.lock.notify_all()
         self._act_tick[rid] = tick
-        self._actions[rid, 0] = vt
-        self._actions[rid, 1] = vr
-        self._act_flags[rid] = flags & (P.LISTENING | P.BROADCAST_SENT | P.GENERATION_DONE)
+        self._act_v[rid] = (vt, vr)
+        self._act_flags[rid] = flags & _ACT_FLAGS
 
     def _on_forged(self) -> None:
         self.received["act"] += 1
@@ -140,7 +144,12 @@ class WorldNode:
             self.lock.notify_all()
 
     def _recount(self) -> None:
-        self._pending = int((self.alive & self._sensed & (self._act_tick != self.tick)).sum())
+        expected = self.alive & self._sensed
+        self._expected = expected.tolist()
+        self._pending = int((expected & (self._act_ticks() != self.tick)).sum())
+
+    def _act_ticks(self) -> np.ndarray:
+        return np.array(self._act_tick, dtype=np.int64)
 
     def wait(self, timeout: float) -> None:
         """Sleep until a callback notifies or timeout (call with the lock held); on a timeout,
@@ -164,7 +173,8 @@ class WorldNode:
                 self.wait(0.05)
 
     def _flags(self, received: np.ndarray) -> np.ndarray:
-        f = np.where(received, self._act_flags | P.ACT_RECEIVED, 0).astype(np.uint8)
+        flags = np.array(self._act_flags, dtype=np.uint8)
+        f = np.where(received, flags | P.ACT_RECEIVED, 0).astype(np.uint8)
         f |= np.where(self.alive, P.ALIVE, 0).astype(np.uint8)
         if not self.needs_broker or "broker" in self.others:
             f |= P.BROKER_UP
@@ -207,7 +217,8 @@ class WorldNode:
                     next_tick_at += period
                     received = self._collect_realtime(t, next_tick_at)
                 flags = self._flags(received)
-                self.world.step(np.where((received & self.alive)[:, None], self._actions, 0.0))
+                self.world.step(np.where((received & self.alive)[:, None],
+                                         np.array(self._act_v), 0.0))
             now = time.perf_counter()
             if now - last_progress > PROGRESS_EVERY_S:
                 last_progress = now
@@ -234,14 +245,15 @@ class WorldNode:
                 self.late += self._pending
                 break
             self.wait(min(remaining, 0.05))
-        return self._act_tick == self.tick
+        return self._act_ticks() == self.tick
 
     def _collect_realtime(self, t: int, until: float) -> np.ndarray:
         while (remaining := until - time.perf_counter()) > 0:
             self.wait(remaining)
-        fresh = self._act_tick == t
+        ticks = self._act_ticks()
+        fresh = ticks == t
         self.stale += int((self.alive & ~fresh).sum())
-        return self._act_tick >= 0
+        return ticks >= 0
 
     def _wait_for_guests(self, timeout: float = 5.0) -> None:
         """Let hosted guests finish the last tick's work."""
