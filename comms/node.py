@@ -185,7 +185,7 @@ class BrokerNode:
             counted = (f & P.ACT_RECEIVED) != 0
             broadcasting = counted & ((f & P.BROADCAST_SENT) != 0)
             got = self.pending.get(t, {})
-            missing = [i for i in np.flatnonzero(broadcasting) if i not in got]
+            missing = [i for i in np.flatnonzero(broadcasting).tolist() if i not in got]
             if missing:
                 now = time.monotonic()
                 if self._waiting_since is None:

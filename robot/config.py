@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass, field
 
-SMALL_BATCH = 8
+SMALL_BATCH = 16
 """A robot process hosting fewer robots runs the numpy-free tick (robot/scalar.py) with the
 kernels uncompiled (no numba in memory); a larger one compiles them."""
 

@@ -25,9 +25,12 @@ def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
     })
 
 
-@pytest.mark.parametrize("per_process, loss", [(1, 0.0), (5, 0.3), (1, 0.3), (5, 0.0)])
-def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, per_process, loss):
-    cfg = small(loss=loss, per_process=per_process)
+@pytest.mark.parametrize("robots, per_process, loss", [
+    (10, 1, 0.0), (10, 5, 0.3), (10, 1, 0.3), (10, 5, 0.0),
+    (16, 16, 0.3),  # robot.config.SMALL_BATCH: the compiled RobotBatch, not ScalarRobots
+])
+def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, robots, per_process, loss):
+    cfg = small(loss=loss, per_process=per_process, robots=robots)
     inline = run_inline(cfg, tmp_path / "inline")
     dist = run_distributed(cfg, tmp_path / "dist")
     a = (tmp_path / "inline" / "generations.csv").read_bytes()
@@ -37,8 +40,8 @@ def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, per_process, loss):
     for key in ("broadcasts", "deliveries", "lost", "swarm_fitness", "generations_complete"):
         assert dist[key] == inline[key], key
     assert dist["ok"] and dist["late"] == 0 and dist["malformed"] == 0
-    assert dist["processes"] == {"recorder": 1, "robot": 10 // per_process, "world": 1}
-    assert dist["messages"]["act"]["received"] == 10 * 1500
+    assert dist["processes"] == {"recorder": 1, "robot": robots // per_process, "world": 1}
+    assert dist["messages"]["act"]["received"] == robots * 1500
     assert dist["messages"]["sense"]["sent"] == dist["messages"]["sense"]["received"]
     assert not (tmp_path / "dist" / "failure.json").exists()
 
