@@ -215,12 +215,11 @@ class BrokerNode:
         d = self.core.route(t, broadcasting, self._generation, self._fitness, self._genomes,
                             positions, listening)
         receivers = np.flatnonzero(listening) if every_listener else np.unique(d.receivers)
-        for r in receivers:
-            rows = d.receivers == r
-            msg = P.Inbox(t, int(r), d.senders[rows], d.generations[rows], d.fitness[rows],
-                          d.genomes[rows])
-            self._inbox_pub(int(r)).put(msg.encode())
-            self.sent["inbox"] += 1
+        payloads = P.encode_inboxes(t, receivers, d.receivers, d.senders, d.generations,
+                                    d.fitness, d.genomes)
+        for r, payload in zip(receivers.tolist(), payloads, strict=True):
+            self._inbox_pub(r).put(payload)
+        self.sent["inbox"] += len(payloads)
 
     def _inbox_pub(self, r: int) -> zenoh.Publisher:
         pub = self.inbox_pubs.get(r)

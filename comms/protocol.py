@@ -322,6 +322,27 @@ class Inbox:
                      rows["genome"].reshape(count, g).copy())
 
 
+def encode_inboxes(tick: int, receivers: np.ndarray, to: np.ndarray, senders: np.ndarray,
+                   generations: np.ndarray, fitness: np.ndarray, genomes: np.ndarray) -> list[bytes]:
+    """One INBOX per robot in `receivers` (ascending), holding the deliveries (`to`, `senders`,
+    `generations`, `fitness`, `genomes` rows) addressed to it in their given order: the same
+    bytes as `Inbox(...).encode()` per receiver, with the rows packed once for all of them."""
+    order = np.argsort(to, kind="stable")
+    g = genomes.shape[1]
+    rows = np.zeros(order.size, inbox_dtype(g))
+    rows["sender"] = senders[order]
+    rows["generation"] = generations[order]
+    rows["fitness"] = fitness[order]
+    rows["genome"] = genomes[order]
+    raw, size = rows.tobytes(), rows.dtype.itemsize
+    by_receiver = to[order]
+    first = np.searchsorted(by_receiver, receivers, "left").tolist()
+    last = np.searchsorted(by_receiver, receivers, "right").tolist()
+    return [HEADER.pack(VERSION, Kind.INBOX, b - a, tick) + INBOX_HEAD.pack(r, g)
+            + raw[a * size:b * size]
+            for r, a, b in zip(receivers.tolist(), first, last, strict=True)]
+
+
 TELEMETRY = struct.Struct("<BBHIIIIIdIIII")
 
 

@@ -147,6 +147,20 @@ def test_inbox_round_trip(rng, deliveries):
     assert_array_exact(d.genomes, m.genomes)
 
 
+@pytest.mark.parametrize("deliveries", [0, 1, 7, 60])
+def test_inboxes_encoded_at_once_are_the_inboxes_encoded_one_by_one(rng, deliveries):
+    receivers = np.array([0, 2, 3, 5, 8])
+    to = rng.choice(receivers[:-1], deliveries)  # robot 8 listens and gets nothing
+    senders = rng.integers(0, 50, deliveries)
+    generations = rng.integers(0, 9, deliveries)
+    fitness = rng.normal(0, 5, deliveries)
+    genomes = rng.normal(0, 1, (deliveries, G_FORAGING))
+    got = P.encode_inboxes(77, receivers, to, senders, generations, fitness, genomes)
+    want = [P.Inbox(77, int(r), senders[to == r], generations[to == r], fitness[to == r],
+                    genomes[to == r]).encode() for r in receivers]
+    assert got == want
+
+
 def test_empty_inbox_keeps_its_genome_width(rng):
     d = P.Inbox.decode(sample_inbox(rng, 0, G_NAVIGATION).encode())
     assert d.senders.size == d.generations.size == d.fitness.size == 0
