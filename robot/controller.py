@@ -8,6 +8,7 @@ bias, previous v_t, previous v_r. Navigation: n_in = 11, 22 genes; foraging: n_i
 """
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -54,29 +55,35 @@ def act(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: 
         previous[i, 1] = actions[i, 1]
 
 
+def act_row(genome: Sequence[float], inputs: Sequence[float], p0: float, p1: float,
+            n_sensors: int) -> list[float]:
+    """One active robot's outputs on Python floats (numpy scalars are ~10x slower): the
+    kernel's operations in the kernel's order, so the results are bit-identical. `inputs`
+    starts with the robot's n_sensors readings (anything after them is ignored)."""
+    n_in = n_sensors + 3
+    out = [0.0, 0.0]
+    for o in range(2):
+        base = o * n_in
+        z = 0.0
+        for w, v in zip(genome[base:base + n_sensors], inputs, strict=False):
+            z += w * v
+        z += genome[base + n_sensors]
+        z += genome[base + n_sensors + 1] * p0
+        z += genome[base + n_sensors + 2] * p1
+        out[o] = math.tanh(z)
+    return out
+
+
 def _act_lists(genomes: np.ndarray, sensors: np.ndarray, previous: np.ndarray, active: np.ndarray,
                actions: np.ndarray) -> None:
-    """`act` for the uncompiled path: the same operations in the same order on Python floats
-    (numpy scalars are ~10x slower), so the results are bit-identical."""
+    """`act` for the uncompiled path, row by row with `act_row`."""
     k, n_s = sensors.shape
-    n_in = n_s + 3
     for i in range(k):
         if not active[i]:
             actions[i] = 0.0
             continue
-        g = genomes[i].tolist()
-        x = sensors[i].tolist()
         p0, p1 = previous[i].tolist()
-        out = [0.0, 0.0]
-        for o in range(2):
-            base = o * n_in
-            z = 0.0
-            for w, v in zip(g[base:base + n_s], x, strict=True):
-                z += w * v
-            z += g[base + n_s]
-            z += g[base + n_s + 1] * p0
-            z += g[base + n_s + 2] * p1
-            out[o] = math.tanh(z)
+        out = act_row(genomes[i].tolist(), sensors[i].tolist(), p0, p1, n_s)
         actions[i] = out
         previous[i] = out
 

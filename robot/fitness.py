@@ -1,5 +1,6 @@
 """Task fitness, computed by each robot from its own observation and odometry."""
 
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -37,6 +38,14 @@ def credit(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray, odome
             fitness[i] += odometry[i, 0] * (1.0 - abs(odometry[i, 1])) * m
 
 
+def navigation_row(obstacle: Sequence[float], v_t: float, v_r: float) -> float:
+    """One tick's navigation reward on Python floats, as `credit` computes it (same order)."""
+    m = 1.0
+    for a in obstacle:
+        m = min(m, a)
+    return v_t * (1.0 - abs(v_r)) * m
+
+
 def _credit_lists(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray,
                   odometry: np.ndarray, collected: np.ndarray, task: int, n_obstacle: int) -> None:
     """`credit` for the uncompiled path: the same arithmetic in the same order on Python
@@ -47,11 +56,8 @@ def _credit_lists(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray
         if task == 1:
             fitness[i] = fitness.item(i) + collected.item(i)
         else:
-            m = 1.0
-            for a in sensors[i, :n_obstacle].tolist():
-                m = min(m, a)
             vt, vr = odometry[i].tolist()
-            fitness[i] = fitness.item(i) + vt * (1.0 - abs(vr)) * m
+            fitness[i] = fitness.item(i) + navigation_row(sensors[i, :n_obstacle].tolist(), vt, vr)
 
 
 if not JIT:

@@ -1,19 +1,20 @@
 """The mEDEA batch for a few robots, its tick in plain Python: no numpy call per tick.
 
 A robot process hosting one robot spends more on numpy's per-call overhead, and on the cache
-that 50 such processes share, than on the arithmetic (measured at 50 robots, one per process:
-80-103 ticks/s with the array tick, 130-161 with a tick free of numpy). `ScalarRobots` keeps
-the per-tick state of `RobotBatch` in Python lists and steps it with the same float operations
-in the same order as the kernels, so both give bit-identical results (tests/test_scalar.py);
-phase changes, selection and deliveries are `RobotBatch`'s own.
+that 50 such processes share, than on the arithmetic (50 robots, one per process, interleaved
+runs: a median of 163 ticks/s with the array tick, 194 with this one). `ScalarRobots` keeps the
+per-tick state of `RobotBatch` in Python lists and steps it with the same float operations in
+the same order as the kernels (`controller.act_row`, `fitness.navigation_row`), so both give
+bit-identical results (tests/test_scalar.py); phase changes, selection and deliveries are
+`RobotBatch`'s own.
 """
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from robot.fitness import FORAGING
+from robot.controller import act_row
+from robot.fitness import FORAGING, navigation_row
 from robot.medea import GenerationRecord, RobotBatch, _hear
 
 
@@ -54,11 +55,7 @@ class ScalarRobots(RobotBatch):
                 fit[i] = fit[i] + collected[i]
             else:
                 row = readings[i]
-                m = 1.0
-                for a in row[:n_obstacle]:
-                    m = min(m, a)
-                vr = row[n_s + 1]
-                fit[i] = fit[i] + row[n_s] * (1.0 - abs(vr)) * m
+                fit[i] = fit[i] + navigation_row(row[:n_obstacle], row[n_s], row[n_s + 1])
         finished: list[GenerationRecord] = []
         if self._due:
             for i, left in enumerate(self.remaining):
@@ -81,26 +78,12 @@ class ScalarRobots(RobotBatch):
         return self.actions, self.generation, self.fitness, self.evaluating
 
     def _act(self, readings: Sequence[Sequence[float]]) -> None:
-        """controller.act on rows: the same sums, in the same order, as the kernel."""
-        n_s = self.n_sensors
-        n_in = n_s + 3
         for i, ev in enumerate(self.evaluating):
             if not ev:
                 self.actions[i] = [0.0, 0.0]
                 continue
-            g = self._rows[i]
-            x = readings[i]
             p0, p1 = self.previous[i]
-            out = [0.0, 0.0]
-            for o in range(2):
-                base = o * n_in
-                z = 0.0
-                for w, v in zip(g[base:base + n_s], x, strict=False):
-                    z += w * v
-                z += g[base + n_s]
-                z += g[base + n_s + 1] * p0
-                z += g[base + n_s + 2] * p1
-                out[o] = math.tanh(z)
+            out = act_row(self._rows[i], readings[i], p0, p1, self.n_sensors)
             self.actions[i] = out
             self.previous[i] = out
 

@@ -1,5 +1,10 @@
 """ScalarRobots (the numpy-free tick of small robot processes) is bit-identical to RobotBatch."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -57,3 +62,26 @@ def test_scalar_robots_step_exactly_as_the_batch(task, selection):
             assert state(a) == state(b), t
     assert finished > 10
     assert np.array_equal(a.listening, b.listening)
+
+
+RUN = """
+import hashlib, numpy as np
+from tests.test_scalar import make, state
+from robot.medea import RobotBatch
+b = make(RobotBatch, [0, 2], "navigation", "rank", 3)
+rng = np.random.default_rng(5)
+h = hashlib.sha256()
+for t in range(300):
+    b.step(t, rng.uniform(0, 1, (2, 8)), rng.uniform(-1, 1, (2, 2)), rng.integers(0, 2, 2))
+    h.update(repr(state(b)).encode())
+print(h.hexdigest())
+"""
+
+
+def test_uncompiled_kernels_match_the_compiled_ones():
+    """RobotBatch with SWARMEVO_JIT=0 (its list twins of the kernels) against numba."""
+    root = Path(__file__).resolve().parent.parent
+    digests = [subprocess.run([sys.executable, "-c", RUN], cwd=root, capture_output=True,
+                              text=True, check=True, env={**os.environ, "SWARMEVO_JIT": jit}
+                              ).stdout.strip() for jit in ("0", "1")]
+    assert len(digests[0]) == 64 and digests[0] == digests[1]
