@@ -114,6 +114,52 @@ def _hear(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
     return -1, rejected
 
 
+def _hear_lists(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
+                generations: np.ndarray, fit: np.ndarray, genomes: np.ndarray,
+                evaluating: Sequence[bool], heard_sender: np.ndarray,
+                heard_generation: np.ndarray, heard_fitness: np.ndarray,
+                heard_genome: np.ndarray, heard_n: np.ndarray, first: int) -> tuple:
+    """`_hear` for the uncompiled path: every delivery's checks at once (numpy), the rest on
+    Python numbers, a stored genome copied as one row. The same entries and counts."""
+    cap = heard_sender.shape[1]
+    n_local = local_of.shape[0]
+    fit_of = fit.tolist()
+    good = (np.isfinite(fit) & np.isfinite(genomes).all(axis=1)).tolist() \
+        if genomes.shape[1] == heard_genome.shape[2] else [False] * len(fit_of)
+    to, sender_of, generation_of = receivers.tolist(), senders.tolist(), generations.tolist()
+    rejected = 0
+    for d in range(first, len(to)):
+        r = to[d]
+        if r < 0 or r >= n_local:
+            rejected += 1
+            continue
+        i = int(local_of[r])
+        if i < 0 or evaluating[i]:
+            continue
+        if not good[d]:
+            rejected += 1
+            continue
+        n = int(heard_n[i])
+        pairs = zip(heard_sender[i, :n].tolist(), heard_generation[i, :n].tolist(), strict=True)
+        found = next((h for h, key in enumerate(pairs)
+                      if key == (sender_of[d], generation_of[d])), -1)
+        if found >= 0:
+            heard_fitness[i, found] = fit_of[d]
+            continue
+        if n == cap:
+            return d, rejected
+        heard_sender[i, n] = sender_of[d]
+        heard_generation[i, n] = generation_of[d]
+        heard_fitness[i, n] = fit_of[d]
+        heard_genome[i, n] = genomes[d]
+        heard_n[i] = n + 1
+    return -1, rejected
+
+
+if not JIT:
+    _hear = _hear_lists  # noqa: F811
+
+
 class RobotBatch:
     """k robots with global ids `ids`, each with its own generator in `rngs` (same order)."""
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from robot.controller import act_row
 from robot.fitness import FORAGING, navigation_row
-from robot.medea import GenerationRecord, RobotBatch, _hear
+from robot.medea import GenerationRecord, RobotBatch, _hear_lists
 
 
 class ScalarRobots(RobotBatch):
@@ -23,7 +23,7 @@ class ScalarRobots(RobotBatch):
     `credited`, `previous` and `actions` as Python lists (rows of two for the last two);
     `genomes` stays an array (changed once per generation), mirrored as rows of floats."""
 
-    _hear = staticmethod(_hear.py_func)  # takes `evaluating` as a list
+    _hear = staticmethod(_hear_lists)  # takes `evaluating` as a list
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)

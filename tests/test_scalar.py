@@ -25,7 +25,8 @@ def make(cls, ids, task, selection, total):
 def state(b) -> tuple:
     return (np.asarray(b.actions, dtype=float).tobytes(), np.asarray(b.fitness).tobytes(),
             list(map(int, b.generation)), list(map(bool, b.evaluating)), b.genomes.tobytes(),
-            b.heard_n.tolist(), b.rejected, int(b.n_evaluating))
+            b.heard_n.tolist(), b.rejected, int(b.n_evaluating), b.heard_sender.tobytes(),
+            b.heard_generation.tobytes(), b.heard_fitness.tobytes(), b.heard_genome.tobytes())
 
 
 @pytest.mark.parametrize("task", ["navigation", "foraging"])
@@ -73,6 +74,10 @@ rng = np.random.default_rng(5)
 h = hashlib.sha256()
 for t in range(300):
     b.step(t, rng.uniform(0, 1, (2, 8)), rng.uniform(-1, 1, (2, 2)), rng.integers(0, 2, 2))
+    fit = rng.uniform(0, 9, 6)
+    fit[0] = np.nan
+    b.receive(np.array([0, 2, 2, 0, 2, 1]), rng.integers(0, 3, 6), rng.integers(0, 4, 6), fit,
+              rng.normal(0, 1, (6, 22)))
     h.update(repr(state(b)).encode())
 print(h.hexdigest())
 """
