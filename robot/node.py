@@ -182,6 +182,11 @@ class RobotNode:
         inboxes = [m for m in inboxes if m.senders.size]
         if not inboxes:
             return
+        if len(inboxes) == 1:
+            m = inboxes[0]
+            self.batch.receive(np.full(m.senders.size, m.receiver, dtype=np.int64), m.senders,
+                               m.generations, m.fitness, m.genomes)
+            return
         self.batch.receive(
             np.concatenate([np.full(m.senders.size, m.receiver, dtype=np.int64) for m in inboxes]),
             np.concatenate([m.senders for m in inboxes]),
