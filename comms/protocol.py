@@ -283,14 +283,9 @@ class Inbox:
     genomes: np.ndarray  # (count, genes)
 
     def encode(self) -> bytes:
-        d, g = self.genomes.shape
-        rows = np.zeros(d, inbox_dtype(g))
-        rows["sender"] = self.senders
-        rows["generation"] = self.generations
-        rows["fitness"] = self.fitness
-        rows["genome"] = self.genomes
-        return (HEADER.pack(VERSION, Kind.INBOX, d, self.tick)
-                + INBOX_HEAD.pack(self.receiver, g) + rows.tobytes())
+        to = np.full(self.senders.size, self.receiver, dtype=np.int64)
+        return encode_inboxes(self.tick, np.array([self.receiver]), to, self.senders,
+                              self.generations, self.fitness, self.genomes)[0]
 
     @staticmethod
     def senders_of(payload: bytes) -> tuple[int, int, np.ndarray]:
@@ -325,8 +320,8 @@ class Inbox:
 def encode_inboxes(tick: int, receivers: np.ndarray, to: np.ndarray, senders: np.ndarray,
                    generations: np.ndarray, fitness: np.ndarray, genomes: np.ndarray) -> list[bytes]:
     """One INBOX per robot in `receivers` (ascending), holding the deliveries (`to`, `senders`,
-    `generations`, `fitness`, `genomes` rows) addressed to it in their given order: the same
-    bytes as `Inbox(...).encode()` per receiver, with the rows packed once for all of them."""
+    `generations`, `fitness`, `genomes` rows) addressed to it in their given order; the rows
+    are packed once for all of them (the broker sends a tick's inboxes at once)."""
     order = np.argsort(to, kind="stable")
     g = genomes.shape[1]
     rows = np.zeros(order.size, inbox_dtype(g))

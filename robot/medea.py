@@ -25,14 +25,20 @@ from robot.mutation import mutate
 from robot.selection import selection
 
 
+def advance_rows(remaining: list[int], evaluating: Sequence[bool], credited: list[bool]) -> tuple:
+    """`_advance` on Python lists, in place: (n evaluating, any phase now over)."""
+    remaining[:] = [r - 1 for r in remaining]
+    credited[:] = evaluating
+    return sum(evaluating), min(remaining) <= 0
+
+
 def _advance_lists(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray) -> tuple:
-    """`_advance` for the uncompiled path, on Python lists."""
-    rem = remaining.tolist()
-    ev = evaluating.tolist()
-    rem = [r - 1 for r in rem]
+    """`_advance` for the uncompiled path, with `advance_rows`."""
+    rem, cred = remaining.tolist(), credited.tolist()
+    counts = advance_rows(rem, evaluating.tolist(), cred)
     remaining[:] = rem
-    credited[:] = ev
-    return sum(ev), min(rem) <= 0
+    credited[:] = cred
+    return counts
 
 
 class GenerationRecord(NamedTuple):

@@ -167,25 +167,15 @@ class RobotNode:
                 if inbox:
                     self._receive([inbox[r] for r in self.ids if r in inbox])
                     del self.inboxes[t - 1]
-            if len(self.senses) == 1:
-                self.senses.clear()
-                self._missing.clear()
-                complete.clear()
-            else:
-                for old in [k for k in self.senses if k <= t]:
-                    del self.senses[old]
-                    del self._missing[old]
-                complete[:] = [k for k in complete if k > t]
+            for old in [k for k in self.senses if k <= t]:
+                del self.senses[old]
+                del self._missing[old]
+            complete[:] = [k for k in complete if k > t]
             self._step(t, senses)
 
     def _receive(self, inboxes: list[P.Inbox]) -> None:
         inboxes = [m for m in inboxes if m.senders.size]
         if not inboxes:
-            return
-        if len(inboxes) == 1:
-            m = inboxes[0]
-            self.batch.receive(np.full(m.senders.size, m.receiver, dtype=np.int64), m.senders,
-                               m.generations, m.fitness, m.genomes)
             return
         self.batch.receive(
             np.concatenate([np.full(m.senders.size, m.receiver, dtype=np.int64) for m in inboxes]),

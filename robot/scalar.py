@@ -15,7 +15,7 @@ import numpy as np
 
 from robot.controller import act_row
 from robot.fitness import FORAGING, navigation_row
-from robot.medea import GenerationRecord, RobotBatch, _hear_lists
+from robot.medea import GenerationRecord, RobotBatch, _hear_lists, advance_rows
 
 
 class ScalarRobots(RobotBatch):
@@ -62,16 +62,7 @@ class ScalarRobots(RobotBatch):
                 if left <= 0:
                     self._change_phase(i, tick, finished)
         self._act(readings)
-        evaluating, remaining = self.evaluating, self.remaining
-        due = False
-        for i, ev in enumerate(evaluating):
-            left = remaining[i] - 1
-            remaining[i] = left
-            credited[i] = ev
-            if left <= 0:
-                due = True
-        self.n_evaluating = sum(evaluating)
-        self._due = due
+        self.n_evaluating, self._due = advance_rows(self.remaining, self.evaluating, credited)
         return finished
 
     def outputs(self) -> tuple[list, list, list, list]:

@@ -42,11 +42,9 @@ def test_scalar_robots_step_exactly_as_the_batch(task, selection):
         sensors = rng.uniform(0, 1, (3, s))
         odometry = rng.uniform(-1, 1, (3, 2))
         collected = rng.integers(0, 2, 3)
-        if t % 2:
-            ra = a.step(t, sensors, odometry, collected)
-        else:
-            ra = a.step(t, sensors.copy(), odometry.copy(), collected.copy())
-        rb = b.step_rows(t, np.hstack([sensors, odometry]).tolist(), collected.tolist())
+        ra = a.step(t, sensors, odometry, collected)
+        rb = b.step(t, sensors, odometry, collected) if t % 2 else \
+            b.step_rows(t, np.hstack([sensors, odometry]).tolist(), collected.tolist())
         assert ra == rb
         finished += len(ra)
         assert state(a) == state(b), t
