@@ -1,1 +1,9 @@
-"""Run records, rerun recording, measures, statistics, figures and the experiment report."""
+"""Records of a run, live and offline.
+
+- `analysis.rundir`: the files of a run directory (generations.csv, summary.json, F_s), written
+  during a run and read after it.
+- `analysis.live`: what runs during a run: the recorder node (`python -m analysis.live.recorder`,
+  distributed mode) and the rerun recording writer (`recording.rrd`, both modes).
+- `analysis.offline`: what runs after: measures, statistics, figures, the report
+  (`swarmevo analyze`) and the rerun recording reader.
+"""

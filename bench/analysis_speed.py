@@ -2,7 +2,7 @@
 
 Writes 2 tasks x 4 selections x 30 runs (240 run directories, ~250 generations
 each, a few runs one or two generations short) into a temporary directory, then
-times analysis.report.analyze over it. The target is under 30 s.
+times analysis.offline.report.analyze over it. The target is under 30 s.
 
     python bench/analysis_speed.py [--runs 30] [--generations 250] [--losses 0]
 """
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.report import analyze
+from analysis.offline.report import analyze
 
 TASKS = ("navigation", "foraging")
 SELECTIONS = ("best", "rank", "tournament", "random")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.recording import DEFAULT_EVERY, Recording
+from analysis.live.rrd_writer import DEFAULT_EVERY, Recording
 
 ARENA = 1000.0
 RADIUS = 5.0

@@ -74,7 +74,7 @@ def main() -> None:
             with lock:
                 latest.update(P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1])
 
-        session.declare_subscriber(P.Keys(run_id).progress, on_progress)
+        session.declare_subscriber(P.KeyExprs(run_id).progress, on_progress)
         while not latest:
             time.sleep(0.2)
         time.sleep(a.warmup)

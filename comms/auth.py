@@ -69,7 +69,7 @@ def write_secret_file(path: Path, *, run_secret: bytes | None = None,
     return Path(path)
 
 
-class Keys:
+class MacKeys:
     """The robot keys a node knows: all of them (from the run secret) or its own robots'."""
 
     def __init__(self, run_secret: bytes | None = None,
@@ -78,13 +78,13 @@ class Keys:
         self._robots = dict(robots or {})
 
     @staticmethod
-    def load(path: Path | None) -> "Keys | None":
+    def load(path: Path | None) -> "MacKeys | None":
         if path is None:
             return None
         body = json.loads(Path(path).read_text())
         if "run" in body:
-            return Keys(run_secret=bytes.fromhex(body["run"]))
-        return Keys(robots={int(i): bytes.fromhex(k) for i, k in body["robots"].items()})
+            return MacKeys(run_secret=bytes.fromhex(body["run"]))
+        return MacKeys(robots={int(i): bytes.fromhex(k) for i, k in body["robots"].items()})
 
     def world(self) -> bytes:
         """The world's key (a node holding the run secret only)."""

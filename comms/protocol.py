@@ -50,7 +50,7 @@ def n_sensors(task: str) -> int:
     return 2 * N_RAYS if task == "foraging" else N_RAYS
 
 
-class Keys:
+class KeyExprs:
     """Key expressions of one run: everything lives under swarmevo/<run_id>/."""
 
     def __init__(self, run_id: str) -> None:

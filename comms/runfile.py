@@ -33,14 +33,14 @@ def join(args: argparse.Namespace, listen: list[str] = (),
          bounded_output: bool = False) -> tuple[dict[str, Any], Any, Any]:
     """What every node does first: SIGTERM -> SystemExit, read the config, open the session
     (a client of the run's router, or the router itself when `listen` is given; bounded_output
-    as in session.open_session). Returns (config dict, protocol.Keys, zenoh session); close the
+    as in session.open_session). Returns (config dict, protocol.KeyExprs, zenoh session); close the
     session in `finally`."""
-    from comms.protocol import Keys
+    from comms.protocol import KeyExprs
     from comms.session import open_session
 
     exit_on_sigterm()
     doc = load(args.config)
-    keys = Keys(args.run_id)
+    keys = KeyExprs(args.run_id)
     session = open_session("router" if listen else "client", args.connect, listen,
                            config_file=args.zenoh_config, bounded_output=bounded_output)
     return doc, keys, session

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms import auth, runfile, streams
+from comms import auth, random_streams, runfile
 from comms import protocol as P
 from comms.session import BOUNDED_ROBOTS, Mailbox, is_put, publisher, router_lost
 from robot.config import SMALL_BATCH, RobotConfig
@@ -39,8 +39,8 @@ def parse_ids(text: str) -> list[int]:
 
 
 class RobotNode:
-    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 ids: list[int], incarnation: int = 0, signing: auth.Keys | None = None) -> None:
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
+                 ids: list[int], incarnation: int = 0, signing: auth.MacKeys | None = None) -> None:
         run = doc["run"]
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.ids = ids
@@ -52,7 +52,7 @@ class RobotNode:
         batch = ScalarRobots if len(ids) < SMALL_BATCH else RobotBatch
         self.batch = batch(ids, P.n_sensors(run["task"]), run["task"], run["selection"],
                            RobotConfig(**doc["robot"]),
-                           [streams.robot_rng(seed, i, incarnation) for i in ids], n)
+                           [random_streams.robot_rng(seed, i, incarnation) for i in ids], n)
         self.incarnation = incarnation
         self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
@@ -243,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
             node = RobotNode(session, keys, doc, mailbox, ids, args.incarnation,
-                             auth.Keys.load(args.secret_file))
+                             auth.MacKeys.load(args.secret_file))
             mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
                 if not mailbox.lock.wait(0.5) and router_lost(session):

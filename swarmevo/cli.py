@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return experiment(rest)
     if command == "analyze":
-        from analysis.report import main as analyze
+        from analysis.offline.report import main as analyze
 
         return analyze(rest)
     if command == "view":

@@ -408,7 +408,7 @@ def main(argv: list[str]) -> int:
             i, n = args.shard
             print(f"shard {i}/{n} done; when every shard is: swarmevo analyze {args.out}")
         return 0
-    from analysis.report import analyze
+    from analysis.offline.report import analyze
 
     report = analyze(args.out)
     if tty:

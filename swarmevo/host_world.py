@@ -3,7 +3,7 @@ process and one zenoh session; the broker still speaks only through its keys."""
 
 import sys
 
-from comms.node import BrokerNode
+from comms.broker_node import BrokerNode
 from world.node import serve
 
 

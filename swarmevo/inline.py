@@ -4,8 +4,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from analysis.observe import open_recording
-from analysis.records import GenerationsWriter, SwarmFitness, write_json_atomic, write_text_atomic
+from analysis.live.rrd_writer import open_recording
+from analysis.rundir import GenerationsWriter, SwarmFitness, write_json_atomic, write_text_atomic
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation

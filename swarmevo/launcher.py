@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.records import write_json_atomic, write_text_atomic
+from analysis.rundir import write_json_atomic, write_text_atomic
 from comms import auth
 from comms import protocol as P
 from comms.session import free_port, open_session
@@ -132,7 +132,7 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
         tempfile.mkdtemp(prefix="swarmevo-keys-")) if config.run.authenticate else None)
     run = config.run
     endpoint = launch.endpoint = f"tcp/127.0.0.1:{free_port()}"
-    keys = P.Keys(launch.run_id)
+    keys = P.KeyExprs(launch.run_id)
     latest: dict[str, Any] = {}
 
     def on_progress(sample) -> None:
@@ -160,9 +160,9 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
         else:
             session = open_session("router", listen=[endpoint], config_file=zenoh_config)
         session.declare_subscriber(keys.progress, on_progress)
-        launch.spawn("recorder", "recorder", "analysis.recorder", endpoint, "--out", str(out))
+        launch.spawn("recorder", "recorder", "analysis.live.recorder", endpoint, "--out", str(out))
         if run.broker_in == "separate":
-            launch.spawn("broker", "broker", "comms", endpoint)
+            launch.spawn("broker", "broker", "comms.broker_node", endpoint)
         for a, b in robot_groups(run.robots, run.robots_per_process):
             launch.spawn("robot", f"robots-{a}-{b}", "robot", endpoint, "--ids", f"{a}-{b}")
         if run.router_in != "world":
@@ -223,7 +223,7 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
             handled.add(id(c))
             if c.role == "broker" and world.returncode is None:
                 n = launch.restarts["broker"] = launch.restarts.get("broker", 0) + 1
-                launch.spawn("broker", f"broker-restart-{n}", "comms", launch.endpoint)
+                launch.spawn("broker", f"broker-restart-{n}", "comms.broker_node", launch.endpoint)
             elif c.role == "robot" and world.returncode is None and \
                     launch.config.run.restart_robots:
                 group = c.name.split("#")[0]

@@ -7,7 +7,7 @@ deliveries -> the world applies the commands and senses (readings for t + 1).
 
 import numpy as np
 
-from comms import streams
+from comms import random_streams
 from comms.broker import Broker, Deliveries
 from robot.controller import genome_size
 from robot.medea import GenerationRecord, RobotBatch
@@ -22,12 +22,12 @@ class Simulation:
         run = config.run
         self.config = config
         foraging = run.task == "foraging"
-        self.world = World(config.world, run.robots, foraging, streams.world_rng(run.seed))
+        self.world = World(config.world, run.robots, foraging, random_streams.world_rng(run.seed))
         s = n_sensors(foraging)
         self.robots = RobotBatch(
             range(run.robots), s, run.task, run.selection, config.robot,
-            [streams.robot_rng(run.seed, i) for i in range(run.robots)], run.robots)
-        self.broker = Broker(config.comms, run.robots, genome_size(s), streams.broker_rng(run.seed))
+            [random_streams.robot_rng(run.seed, i) for i in range(run.robots)], run.robots)
+        self.broker = Broker(config.comms, run.robots, genome_size(s), random_streams.broker_rng(run.seed))
         self.tick = 0
         self.deliveries: Deliveries = Deliveries.empty(genome_size(s))
 

@@ -115,7 +115,7 @@ def test_ctrl_c_leaves_no_child_alive(tmp_path):
 
 
 def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
-    from analysis import rrd
+    from analysis.offline import rrd_reader as rrd
 
     dist = run_distributed(small(steps=600, record_every=10), tmp_path / "rec")
     r = rrd.read(tmp_path / "rec" / "recording.rrd")
@@ -126,7 +126,7 @@ def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
     proc, out = launch_cli(tmp_path)
     try:
         wait_for(lambda: rows(out) >= 3, 120, "the first generations")
-        kill_one(str(out), "analysis.recorder")
+        kill_one(str(out), "analysis.live.recorder")
         proc.communicate(timeout=180)
     finally:
         proc.kill()
@@ -146,7 +146,7 @@ def test_broker_killed_is_restarted_and_robots_evolve_meanwhile(tmp_path):
     proc, out = launch_cli(tmp_path, cfg=small(steps=5000, broker_in="separate"))
     try:
         wait_for(lambda: rows(out) >= 10, 120, "the first generations")
-        kill_one(str(out), " -m comms ")
+        kill_one(str(out), " -m comms.broker_node ")
         _, stderr = proc.communicate(timeout=240)
     finally:
         proc.kill()

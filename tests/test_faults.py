@@ -32,9 +32,9 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
         world = node("world", conf, endpoint, run_id, log, listen=True)
         procs.append(world)
         wait_for(lambda: listening(endpoint), 60, "the world's router")
-        others = [node("analysis.recorder", conf, endpoint, run_id, log, "--out",
+        others = [node("analysis.live.recorder", conf, endpoint, run_id, log, "--out",
                        str(tmp_path / "run")),
-                  node("comms", conf, endpoint, run_id, log),
+                  node("comms.broker_node", conf, endpoint, run_id, log),
                   node("robot", conf, endpoint, run_id, log, "--ids", "0-1"),
                   node("robot", conf, endpoint, run_id, log, "--ids", "2-3")]
         procs += others

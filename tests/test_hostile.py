@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from comms import protocol as P
-from comms.node import genome_length
+from comms.broker_node import genome_length
 from comms.session import BLOCK, open_session
 from swarmevo.config import config_from_dict
 from tests.helpers import cmdline, listening, processes_mentioning, wait_for
@@ -123,7 +123,7 @@ class Garbage:
             return payload[:2] + struct.pack("<H", int(r.integers(0, 65536))) + payload[4:]
         return with_floats(payload, offset, count, r)
 
-    def messages(self, keys: P.Keys, tick: int) -> Iterator[tuple[str, bytes]]:
+    def messages(self, keys: P.KeyExprs, tick: int) -> Iterator[tuple[str, bytes]]:
         """One round over every key of the run (ticks around the current one)."""
         t = max(0, tick + int(self.rng.integers(-2, 4)))
         for i in range(self.n):
@@ -143,7 +143,7 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
     """Publish garbage from the run's first progress report (every node is up then) until
     `done()` and at least `min_messages` are out; paced by the run's own progress (a round per
     progress report seen). Returns the number published."""
-    keys = P.Keys(run_id)
+    keys = P.KeyExprs(run_id)
     session = open_session("client", [endpoint])
     tick = [0]
     advanced = threading.Event()

@@ -6,7 +6,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from comms import streams
+from comms import random_streams
 from robot.medea import RobotBatch
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
@@ -69,7 +69,7 @@ def split_run(cfg, k):
     world, broker = sim.world, sim.broker
     batches = [RobotBatch(range(i, min(i + k, n)), world.sensors.shape[1], cfg.run.task,
                           cfg.run.selection, cfg.robot,
-                          [streams.robot_rng(cfg.run.seed, j) for j in range(i, min(i + k, n))], n)
+                          [random_streams.robot_rng(cfg.run.seed, j) for j in range(i, min(i + k, n))], n)
                for i in range(0, n, k)]
     records = []
     for tick in range(cfg.run.steps):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from analysis.measures import (
+from analysis.offline.measures import (
     above_target,
     average_accumulated,
     fixed_budget,

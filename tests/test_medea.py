@@ -1,6 +1,6 @@
 import numpy as np
 
-from comms import streams
+from comms import random_streams
 from robot.config import RobotConfig
 from robot.fitness import credit, navigation_reward
 from robot.medea import RobotBatch
@@ -11,7 +11,7 @@ DEFAULT = RobotConfig()
 def batch(ids, task="foraging", selection="best", config=DEFAULT, seed=1, total=None):
     s = 16 if task == "foraging" else 8
     return RobotBatch(ids, s, task, selection, config,
-                      [streams.robot_rng(seed, i) for i in ids], total)
+                      [random_streams.robot_rng(seed, i) for i in ids], total)
 
 
 def test_listening_robots_command_zero_and_do_not_broadcast():

@@ -69,7 +69,7 @@ def test_robots_in_another_network_namespace_join_the_run(tmp_path, guest_host):
     procs = [start([sys.executable, "-m", "swarmevo.host_world", *common, "--listen", endpoint])]
     try:
         wait_for(lambda: listening(endpoint), 60, "the world's router")
-        procs.append(start([sys.executable, "-m", "analysis.recorder", *common, "--connect",
+        procs.append(start([sys.executable, "-m", "analysis.live.recorder", *common, "--connect",
                             endpoint, "--out", str(out)]))
         for ids in ("0-1", "2-3"):
             procs.append(start(["ip", "netns", "exec", guest_host, sys.executable, "-m", "robot",

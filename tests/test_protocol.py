@@ -485,7 +485,7 @@ def test_worked_example_in_the_doc_is_the_real_codec():
 
 
 def test_keys_layout():
-    k = P.Keys("r1")
+    k = P.KeyExprs("r1")
     assert k.sense(3) == "swarmevo/r1/robot/3/sense"
     assert k.act(3) == "swarmevo/r1/robot/3/act"
     assert k.broadcast("*") == "swarmevo/r1/robot/*/broadcast"
@@ -503,7 +503,7 @@ def test_keys_layout():
 
 
 def test_robot_id_parses_robot_keys():
-    k = P.Keys("abc123")
+    k = P.KeyExprs("abc123")
     assert k.robot_id("swarmevo/abc123/robot/0/act") == 0
     assert k.robot_id("swarmevo/abc123/robot/49/sense") == 49
     assert k.robot_id("swarmevo/abc123/robot/4294967295/telemetry") == 2**32 - 1
@@ -531,20 +531,20 @@ def test_robot_id_parses_robot_keys():
 ])
 def test_robot_id_rejects_foreign_keys(key):
     with pytest.raises(P.MalformedMessage):
-        P.Keys("abc123").robot_id(key)
+        P.KeyExprs("abc123").robot_id(key)
 
 
 def test_robot_id_rejects_non_ascii_digits():
     with pytest.raises(P.MalformedMessage):
-        P.Keys("r").robot_id("swarmevo/r/robot/\u00b2/act")
+        P.KeyExprs("r").robot_id("swarmevo/r/robot/\u00b2/act")
 
 
 @pytest.mark.parametrize("run_id", ["", "a/b", "run*", "**", "$run", "a?b", "a#b", "/", "x/"])
 def test_keys_reject_bad_run_ids(run_id):
     with pytest.raises(ValueError):
-        P.Keys(run_id)
+        P.KeyExprs(run_id)
 
 
 @pytest.mark.parametrize("run_id", ["0a1b2c3d4e5f", "run-1", "my_run.2", "R"])
 def test_keys_accept_plain_run_ids(run_id):
-    assert P.Keys(run_id).root == f"swarmevo/{run_id}"
+    assert P.KeyExprs(run_id).root == f"swarmevo/{run_id}"

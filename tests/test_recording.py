@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis import recording as R
-from analysis import rrd
+from analysis.live import rrd_writer as R
+from analysis.offline import rrd_reader as rrd
 from swarmevo import view
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -251,7 +251,7 @@ CHILD = textwrap.dedent("""
     from pathlib import Path
     sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
     from test_recording import synthetic, N, WALLS, CONFIG, RADIUS
-    from analysis.recording import Recording
+    from analysis.live.rrd_writer import Recording
     data = synthetic()
     rec = Recording(Path({path!r}), config_toml=CONFIG, walls=WALLS, robot_radius=RADIUS, food_radius=1.5,
                     n_robots=N, every=1, chunk_rows=5)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import recording as R
-from analysis import rrd
+from analysis.live import rrd_writer as R
+from analysis.offline import rrd_reader as rrd
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.simulation import Simulation

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comms import streams
+from comms import random_streams
 from robot.config import RobotConfig
 from robot.controller import genome_size
 from robot.medea import RobotBatch
@@ -19,7 +19,7 @@ CFG = RobotConfig(evaluation_ticks=40, evaluation_jitter=15, listening_ticks=9)
 
 def make(cls, ids, task, selection, total):
     s = 16 if task == "foraging" else 8
-    return cls(ids, s, task, selection, CFG, [streams.robot_rng(3, i) for i in ids], total)
+    return cls(ids, s, task, selection, CFG, [random_streams.robot_rng(3, i) for i in ids], total)
 
 
 def state(b) -> tuple:

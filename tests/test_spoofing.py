@@ -32,7 +32,7 @@ def test_forged_robot_messages_are_rejected(tmp_path):
         time.sleep(0.05)
     first = commands.read_text().split()
     run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
-    keys = P.Keys(run_id)
+    keys = P.KeyExprs(run_id)
     forged = {"state": 0}
     session = None
     end = time.monotonic() + 60

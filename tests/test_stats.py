@@ -5,7 +5,7 @@ import itertools
 import pytest
 from scipy.stats import mannwhitneyu
 
-from analysis.stats import compare_selections, mann_whitney, pairwise_tests
+from analysis.offline.stats import compare_selections, mann_whitney, pairwise_tests
 
 
 def _u_by_counting(a, b):

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from comms import auth, runfile, streams
+from comms import auth, random_streams, runfile
 from comms import protocol as P
 from comms.session import Mailbox, is_put, publisher
 from world.config import WorldConfig
@@ -38,8 +38,8 @@ class Guest(Protocol):
 
 
 class WorldNode:
-    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 guests: list[Guest] = (), signing: auth.Keys | None = None) -> None:
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
+                 guests: list[Guest] = (), signing: auth.MacKeys | None = None) -> None:
         run = doc["run"]
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.n = int(run["robots"])
@@ -50,7 +50,7 @@ class WorldNode:
         self.start_timeout_s = float(run.get("start_timeout_s", 120.0))
         self.needs_broker = run.get("broker_in", "world") == "separate"
         self.world = World(WorldConfig(**doc["world"]), self.n, run["task"] == "foraging",
-                           streams.world_rng(int(run["seed"])))
+                           random_streams.world_rng(int(run["seed"])))
         self.guests = list(guests)
         self.guest_of = {tag: g for g in self.guests for tag in g.tags}
         self.alive = np.zeros(self.n, dtype=bool)
@@ -282,7 +282,7 @@ def serve(argv: list[str] | None, make_guests=None) -> int:
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            signing = auth.Keys.load(args.secret_file)
+            signing = auth.MacKeys.load(args.secret_file)
             guests = make_guests(session, keys, doc, mailbox, signing) if make_guests else []
             node = WorldNode(session, keys, doc, mailbox, guests, signing)
             mailbox.start(node.dispatch)

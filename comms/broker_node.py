@@ -1,4 +1,4 @@
-"""The broker node: robot/*/broadcast + world/state in, robot/<id>/inbox out.
+"""The broker node (`python -m comms.broker_node`): robot/*/broadcast + world/state in, robot/<id>/inbox out.
 
 Lockstep: tick t is routed once STATE(t) (poses at t) and STATE(t + 1) (flags of t: who
 broadcast, who listened) are in, together with every broadcast those flags announce; then every
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms import auth, runfile, streams
+from comms import auth, random_streams, runfile
 from comms import protocol as P
 from comms.broker import Broker
 from comms.config import CommsConfig
@@ -28,8 +28,8 @@ def genome_length(task: str) -> int:
 class BrokerNode:
     tags = ("state", "rejected", "end", "alive-world")
 
-    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 signing: auth.Keys | None = None) -> None:
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
+                 signing: auth.MacKeys | None = None) -> None:
         run = doc["run"]
         self.session, self.keys = session, keys
         self.lock = mailbox.lock
@@ -39,7 +39,7 @@ class BrokerNode:
         self.deadline_s = float(run.get("deadline_s", 2.0))
         self.genes = genome_length(run["task"])
         self.core = Broker(CommsConfig(**doc["comms"]), self.n, self.genes,
-                           streams.broker_rng(int(run["seed"])))
+                           random_streams.broker_rng(int(run["seed"])))
         self.pending: dict[int, dict[int, bytes]] = {}
         self.poses: dict[int, np.ndarray] = {}
         self.flags: dict[int, np.ndarray] = {}
@@ -245,12 +245,12 @@ class BrokerNode:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = runfile.node_parser("python -m comms", "The comms broker node.").parse_args(argv)
+    args = runfile.node_parser("python -m comms.broker_node", "The comms broker node.").parse_args(argv)
     doc, keys, session = runfile.join(args)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            node = BrokerNode(session, keys, doc, mailbox, auth.Keys.load(args.secret_file))
+            node = BrokerNode(session, keys, doc, mailbox, auth.MacKeys.load(args.secret_file))
             mailbox.start(lambda item: node.handle(*item))
             token = session.liveliness().declare_token(keys.alive("broker"))
             end_wait: float | None = None
@@ -271,3 +271,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     finally:
         session.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
-from analysis import recording as R
+from analysis.live import rrd_writer as R
 
 
 @dataclass

@@ -4,7 +4,7 @@ Lockstep: the rows of tick t are written, in robot order, once STATE(t + 1) (who
 which robots finished a generation at t) and all those TELEMETRY messages are in, so the file
 is the same as the inline runner's. Realtime: rows are written as they arrive. summary.json is
 written last, after the world's END and the other nodes' STATS (or a timeout), atomically.
-A rerun recording, when enabled, is fed from the same messages (see analysis/recording.py).
+A rerun recording, when enabled, is fed from the same messages (see analysis/live/rrd_writer.py).
 """
 
 import argparse
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from analysis.records import (
+from analysis.rundir import (
     GENERATION_COLUMNS,
     GenerationsWriter,
     SwarmFitness,
@@ -31,8 +31,8 @@ _NONE = np.zeros(0, dtype=np.int64)
 
 
 class RecorderNode:
-    def __init__(self, session: zenoh.Session, keys: P.Keys, doc: dict, mailbox: Mailbox,
-                 out: Path, observer: Any = None, signing: auth.Keys | None = None) -> None:
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
+                 out: Path, observer: Any = None, signing: auth.MacKeys | None = None) -> None:
         run = doc["run"]
         self.keys, self.out = keys, Path(out)
         self.n = int(run["robots"])
@@ -240,7 +240,7 @@ def _checked_stats(body: dict) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = runfile.node_parser("python -m analysis.recorder", "The recorder node.")
+    p = runfile.node_parser("python -m analysis.live.recorder", "The recorder node.")
     p.add_argument("--out", type=Path, required=True, help="the run directory")
     args: argparse.Namespace = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -251,14 +251,14 @@ def main(argv: list[str] | None = None) -> int:
         mailbox = Mailbox()
         observer = None
         if doc["run"].get("record", True):
-            from analysis.observe import open_recording
+            from analysis.live.rrd_writer import open_recording
             from world.arena import walls
             from world.config import WorldConfig
 
             observer = open_recording(doc, args.config.read_text(),
                                       walls(WorldConfig(**doc["world"])), args.out)
         node = RecorderNode(session, keys, doc, mailbox, args.out, observer,
-                            auth.Keys.load(args.secret_file))
+                            auth.MacKeys.load(args.secret_file))
         token = session.liveliness().declare_token(keys.alive("recorder"))
         stop_at: float | None = None
         while True:

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import figures
-from analysis.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
-from analysis.stats import ALPHA, compare_selections
+from analysis.offline import figures
+from analysis.offline.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
+from analysis.offline.stats import ALPHA, compare_selections
 
 SELECTION_ORDER = ("best", "rank", "tournament", "random")
 TASK_ORDER = ("navigation", "foraging")

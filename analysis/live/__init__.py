@@ -1,0 +1,1 @@
+"""During a run: the recorder node (distributed mode) and the rerun recording writer (both modes)."""

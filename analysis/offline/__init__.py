@@ -1,0 +1,1 @@
+"""After a run: measures, statistics, figures, the experiment report, and reading a recording back."""

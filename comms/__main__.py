@@ -1,5 +1,0 @@
-import sys
-
-from comms.node import main
-
-sys.exit(main())
