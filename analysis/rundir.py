@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-GENERATION_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard")
+GENERATION_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard",
+                      "chosen_rank")
 
 
 def format_row(row: Sequence) -> str:

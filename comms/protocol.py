@@ -352,12 +352,13 @@ class Telemetry:
     fitness: float
     parent: int
     heard: int
+    chosen_rank: int
     incarnation: int = 0
 
     def encode(self) -> bytes:
         return TELEMETRY.pack(VERSION, Kind.TELEMETRY, 0, self.end_tick, self.robot,
                               self.generation, self.start_tick, self.end_tick, self.fitness,
-                              self.parent, self.heard, self.incarnation, 0)
+                              self.parent, self.heard, self.incarnation, self.chosen_rank)
 
     @staticmethod
     def decode(payload: bytes) -> "Telemetry":
@@ -365,11 +366,11 @@ class Telemetry:
         f = TELEMETRY.unpack(payload)
         if not np.isfinite(f[8]):
             raise MalformedMessage("TELEMETRY: non-finite fitness")
-        return Telemetry(f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11])
+        return Telemetry(f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[12], f[11])
 
     def row(self) -> tuple:
         return (self.robot, self.generation, self.start_tick, self.end_tick, self.fitness,
-                self.parent, self.heard)
+                self.parent, self.heard, self.chosen_rank)
 
 
 STATE_HEAD = struct.Struct("<II")  # n_food, reserved

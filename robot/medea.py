@@ -42,7 +42,9 @@ def _advance_lists(remaining: np.ndarray, evaluating: np.ndarray, credited: np.n
 
 
 class GenerationRecord(NamedTuple):
-    """One finished generation of one robot; `heard` counts the local population, own included."""
+    """One finished generation of one robot; `heard` counts the local population, own included;
+    `chosen_rank` is 1 + the number of entries of that population fitter than the one selected
+    (1: a fittest entry was selected), the selection pressure as it was realised."""
 
     robot: int
     generation: int
@@ -51,6 +53,7 @@ class GenerationRecord(NamedTuple):
     fitness: float
     parent: int
     heard: int
+    chosen_rank: int
 
 
 @jit
@@ -282,7 +285,7 @@ class RobotBatch:
             parent, base = int(self.heard_sender[i, chosen]), self.heard_genome[i, chosen]
         record = GenerationRecord(int(self.ids[i]), int(self.generation[i]),
                                   int(self.start_tick[i]), tick, float(self.fitness[i]),
-                                  parent, n + 1)
+                                  parent, n + 1, 1 + int((pool > pool[chosen]).sum()))
         self.genomes[i] = mutate(base, self.config.sigma, rng, self.config.gene_clip)
         self.generation[i] += 1
         self.fitness[i] = 0.0

@@ -25,13 +25,28 @@ def rank_probabilities(n: int) -> np.ndarray:
 
 
 def select_rank(fitness: np.ndarray, rng: np.random.Generator) -> int:
-    """Rank-based: sort best first (stable), pick the i-th with probability ~ n + 1 - i."""
+    """Rank-based: sort best first, pick the i-th with probability (n + 1 - i) / (n (n + 1) / 2).
+
+    Entries of equal fitness share their ranks' probabilities equally (each gets the mean over
+    the ranks the tied block occupies: the mid-rank rule of rank statistics). Without it the
+    stable sort would rank tied entries in pool order, so the robot's own genome (last in the
+    pool) would always lose a tie. Averaging draws nothing extra, and a pool without ties picks
+    exactly as plain linear ranking does."""
     order = np.argsort(-fitness, kind="stable")
-    return int(order[rng.choice(fitness.size, p=rank_probabilities(fitness.size))])
+    p = rank_probabilities(fitness.size)
+    ranked = fitness[order]
+    tied = ranked[1:] == ranked[:-1]
+    if tied.any():
+        block = np.concatenate(([0], np.cumsum(~tied)))
+        p = (np.bincount(block, p) / np.bincount(block))[block]
+    return int(order[rng.choice(fitness.size, p=p)])
 
 
 def select_tournament(fitness: np.ndarray, rng: np.random.Generator, k: int = 2) -> int:
-    """k entries drawn uniformly without replacement (all of them if fewer); the fittest wins."""
+    """k entries drawn uniformly without replacement (all of them if fewer); the fittest wins.
+
+    The entrants come in random order (numpy shuffles a sample without replacement) and the
+    first fittest of them wins, so a tie among entrants is broken uniformly at random."""
     m = min(k, fitness.size)
     entrants = rng.choice(fitness.size, size=m, replace=False)
     return int(entrants[np.argmax(fitness[entrants])])

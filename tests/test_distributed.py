@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from analysis.rundir import GENERATION_COLUMNS
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
@@ -111,7 +112,8 @@ def test_ctrl_c_leaves_no_child_alive(tmp_path):
     assert not (out / "summary.json").exists()
     assert json.loads((out / "failure.json").read_text())["failure"] == "interrupted"
     lines = (out / "generations.csv").read_text().splitlines()
-    assert lines[0].startswith("robot,generation") and all(ln.count(",") == 6 for ln in lines)
+    assert lines[0] == ",".join(GENERATION_COLUMNS)
+    assert all(ln.count(",") == len(GENERATION_COLUMNS) - 1 for ln in lines)
 
 
 def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
@@ -135,7 +137,7 @@ def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
     assert "recorder" in failure["failure"] and failure["processes"]["robot"] == 10
     assert not (out / "summary.json").exists()
     lines = (out / "generations.csv").read_text().splitlines()
-    assert len(lines) >= 4 and all(ln.count(",") == 6 for ln in lines)
+    assert len(lines) >= 4 and all(ln.count(",") == len(GENERATION_COLUMNS) - 1 for ln in lines)
     assert subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify",
                            "--check-footers", "false", str(out / "recording.rrd")],
                           capture_output=True).returncode == 0
@@ -195,8 +197,9 @@ def test_restart_robots_gives_a_new_incarnation(tmp_path):
     lost, back = summary["robots_lost"]["3"], summary["robots_rejoined"]["3"]
     assert 0 < lost <= back < 4000
     lines = (out / "generations.csv").read_text().splitlines()
-    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,incarnation"
-    table = [list(map(float, ln.split(","))) for ln in lines[1:]]
-    reborn = [r for r in table if r[0] == 3 and r[7] == 1]
-    assert reborn and reborn[0][1] == 0 and reborn[0][2] >= back
-    assert all(r[7] == 0 for r in table if r[0] != 3)
+    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,chosen_rank,incarnation"
+    table = [dict(zip(lines[0].split(","), map(float, ln.split(",")), strict=True))
+             for ln in lines[1:]]
+    reborn = [r for r in table if r["robot"] == 3 and r["incarnation"] == 1]
+    assert reborn and reborn[0]["generation"] == 0 and reborn[0]["start_tick"] >= back
+    assert all(r["incarnation"] == 0 for r in table if r["robot"] != 3)

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 
+from analysis.rundir import GENERATION_COLUMNS
 from comms.session import free_port
 from swarmevo.config import config_from_dict
 from tests.helpers import listening, wait_for
@@ -54,5 +55,5 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
                 os.killpg(p.pid, signal.SIGKILL)
         log.close()
     lines = (tmp_path / "run" / "generations.csv").read_text().splitlines()
-    assert lines[0].startswith("robot,") and all(ln.count(",") == 6 for ln in lines)
+    assert lines[0].startswith("robot,") and all(ln.count(",") == len(GENERATION_COLUMNS) - 1 for ln in lines)
 

@@ -75,7 +75,7 @@ class Garbage:
                         np.ones(k), np.zeros((k, g))).encode()
             return p, 24, 1 + g  # the first row's fitness and genome
         if topic == "telemetry":
-            return P.Telemetry(robot, 0, 0, tick, 1.0, robot, 0).encode(), 24, 1
+            return P.Telemetry(robot, 0, 0, tick, 1.0, robot, 0, 1).encode(), 24, 1
         if topic == "state":
             poses = np.zeros((self.n, 3))
             food = np.ones((4, 2))
@@ -212,13 +212,14 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
         text = log.read_text(errors="replace")
         assert "Traceback" not in text and "rror" not in text, (log.name, text[-2000:])
     lines = (out / "generations.csv").read_text().splitlines()
-    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard"
+    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,chosen_rank"
     assert len(lines) - 1 == summary["generation_rows"] > 5 * ROBOTS
     seen: dict[int, int] = {}
     for line in lines[1:]:
-        robot, gen, start, end, fitness, parent, heard = line.split(",")
+        robot, gen, start, end, fitness, parent, heard, chosen_rank = line.split(",")
         r = int(robot)
-        assert 0 <= r < ROBOTS and 0 <= int(parent) < ROBOTS and int(heard) >= 0
+        assert 0 <= r < ROBOTS and 0 <= int(parent) < ROBOTS and int(heard) >= 1
+        assert 1 <= int(chosen_rank) <= int(heard)
         assert int(gen) == seen.get(r, -1) + 1  # no row injected, none skipped
         seen[r] = int(gen)
         assert 0 <= int(start) <= int(end) < STEPS and math.isfinite(float(fitness))

@@ -48,7 +48,7 @@ def test_run_directory_contents(tmp_path):
     on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert on_disk["swarm_fitness"] == summary["swarm_fitness"]
     rows = (tmp_path / "run" / "generations.csv").read_text().splitlines()
-    assert rows[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard"
+    assert rows[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,chosen_rank"
     table = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
     # F_s(g) recomputed from the rows equals the summary
     g = summary["generations_complete"]

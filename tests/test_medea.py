@@ -109,3 +109,26 @@ def test_isolated_robot_mutates_its_own_genome():
     assert finished[0].parent == 0
     delta = b.genomes[0] - before
     assert np.all(delta != 0) and np.abs(delta).max() < 1.0
+
+
+def test_chosen_rank_is_the_rank_of_the_selected_entry():
+    cfg = RobotConfig(evaluation_ticks=4, evaluation_jitter=0, listening_ticks=2)
+    for selection, ranks in (("best", {1}), ("random", {1, 2, 3, 4})):
+        seen = set()
+        for seed in range(40):
+            b = batch([0], selection=selection, config=cfg, seed=seed, total=4)
+            sensors, odo = np.ones((1, 16)), np.zeros((1, 2))
+            finished = []
+            for t in range(7):
+                finished += b.step(t, sensors, odo, np.array([1]))
+                if not b.evaluating[0]:
+                    # own fitness is 4 (one item per credited tick); heard: 9, 2, 5
+                    b.receive(np.zeros(3, dtype=np.int64), np.array([1, 2, 3]), np.zeros(3, dtype=np.int64),
+                              np.array([9.0, 2.0, 5.0]), np.zeros((3, 38)))
+            (r,) = finished
+            fitness_of = {0: 4.0, 1: 9.0, 2: 2.0, 3: 5.0}
+            pool = list(fitness_of.values())
+            assert r.heard == 4
+            assert r.chosen_rank == 1 + sum(f > fitness_of[r.parent] for f in pool)
+            seen.add(r.chosen_rank)
+        assert seen == ranks

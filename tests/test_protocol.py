@@ -51,7 +51,7 @@ def sample_inbox(rng: np.random.Generator, deliveries: int = 3,
 
 def sample_telemetry() -> P.Telemetry:
     return P.Telemetry(robot=11, generation=3, start_tick=4000, end_tick=6123, fitness=42.5,
-                       parent=27, heard=6, incarnation=2)
+                       parent=27, heard=6, chosen_rank=2, incarnation=2)
 
 
 def sample_state(rng: np.random.Generator, n: int = 5, food: int = 4) -> P.State:
@@ -444,9 +444,9 @@ def test_inbox_layout_as_documented():
 
 def test_telemetry_layout_as_documented():
     hand = struct.pack("<BBHI", 1, 5, 0, 900) + struct.pack("<IIII", 3, 1, 700, 900) \
-        + struct.pack("<d", 12.0) + struct.pack("<IIII", 8, 4, 0, 0)
+        + struct.pack("<d", 12.0) + struct.pack("<IIII", 8, 4, 0, 3)
     t = P.Telemetry(robot=3, generation=1, start_tick=700, end_tick=900, fitness=12.0,
-                    parent=8, heard=4)
+                    parent=8, heard=4, chosen_rank=3)
     assert P.Telemetry.decode(hand) == t
     assert t.encode() == hand
 

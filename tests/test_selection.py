@@ -91,3 +91,45 @@ def test_mutation_variance(rng):
     assert abs(children.mean()) < 0.01
     assert np.abs(mutate(genome, 5.0, rng, clip=1.0)).max() <= 1.0
     assert np.array_equal(genome, np.zeros(38))
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_rank_ties_are_chosen_uniformly(rng, n):
+    # The robot's own genome is last in the pool: a stable sort used to rank it last among equals.
+    f = frequencies(select_rank, np.full(n, 3.0), rng)
+    assert within(f, np.full(n, 1 / n))
+
+
+def test_rank_tied_blocks_share_their_ranks(rng):
+    fitness = np.array([3.0, 1.0, 3.0, 1.0, 2.0])
+    p = rank_probabilities(5)  # ranks 1..5: the 3s hold ranks 1-2, the 2 rank 3, the 1s ranks 4-5
+    expected = np.array([(p[0] + p[1]) / 2, (p[3] + p[4]) / 2, (p[0] + p[1]) / 2,
+                         (p[3] + p[4]) / 2, p[2]])
+    assert within(frequencies(select_rank, fitness, rng), expected)
+
+
+def test_rank_without_ties_draws_as_plain_linear_ranking():
+    # The tie rule must not change a pool without ties, draw for draw.
+    fitness = np.array([0.5, 3.0, 1.0, 2.0, -1.0])
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    order = np.argsort(-fitness)
+    plain = [int(order[b.choice(5, p=rank_probabilities(5))]) for _ in range(500)]
+    assert [select_rank(fitness, a) for _ in range(500)] == plain
+
+
+@pytest.mark.parametrize("n,k", [(2, 2), (4, 2), (5, 3), (3, 8)])
+def test_tournament_ties_are_chosen_uniformly(rng, n, k):
+    f = frequencies(lambda fit, r: select_tournament(fit, r, k), np.full(n, 1.0), rng)
+    assert within(f, np.full(n, 1 / n))
+
+
+def test_tournament_tie_among_the_best_is_fair(rng):
+    # Entries 0 and 3 tie for best; with k = n every tournament holds both.
+    fitness = np.array([2.0, 1.0, 0.0, 2.0])
+    f = frequencies(lambda fit, r: select_tournament(fit, r, 4), fitness, rng)
+    assert within(f, np.array([0.5, 0.0, 0.0, 0.5]))
+
+
+@pytest.mark.parametrize("n", [2, 4, 6])
+def test_best_ties_are_chosen_uniformly(rng, n):
+    assert within(frequencies(select_best, np.full(n, 0.0), rng), np.full(n, 1 / n))

@@ -61,7 +61,7 @@ def test_forged_robot_messages_are_rejected(tmp_path):
                 acts[i].put(P.encode_act(t, i, P.BROADCAST_SENT, 1.0, 1.0))
                 casts[i].put(P.encode_broadcast(t, i, 0, 1e9, [5.0] * 38))
                 if t % 100 == 0:
-                    tele[i].put(P.Telemetry(i, 0, 0, t, 1e9, i, 1).encode())
+                    tele[i].put(P.Telemetry(i, 0, 0, t, 1e9, i, 1, 1).encode())
 
         sub = session.declare_subscriber(keys.state, on_state)
         _, stderr = proc.communicate(timeout=240)
