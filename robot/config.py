@@ -6,6 +6,10 @@ SMALL_BATCH = 16
 """A robot process hosting fewer robots runs the numpy-free tick (robot/scalar.py) with the
 kernels uncompiled (no numba in memory); a larger one compiles them."""
 
+NAVIGATION_REWARDS = ("signed", "forward")
+"""How the navigation reward reads v_t: "signed" is the article's formula as written (driving
+backwards earns a negative reward); "forward" uses max(v_t, 0) (backwards earns nothing)."""
+
 
 @dataclass(frozen=True)
 class RobotConfig:
@@ -13,6 +17,8 @@ class RobotConfig:
 
     T_e = evaluation_ticks - U{0..evaluation_jitter}, drawn per robot and generation.
     gene_clip = 0 means unbounded genes; > 0 clips every gene to [-gene_clip, gene_clip].
+    navigation_reward: "signed" (the article's formula as written) or "forward" (v_t read as
+    max(v_t, 0)); see NAVIGATION_REWARDS.
     """
 
     evaluation_ticks: int = field(default=2000, metadata={"min": 1, "max": 10_000_000})
@@ -22,6 +28,7 @@ class RobotConfig:
     tournament_k: int = field(default=2, metadata={"min": 1, "max": 1000})
     init_range: float = field(default=1.0, metadata={"min": 0.0, "max": 100.0})
     gene_clip: float = field(default=0.0, metadata={"min": 0.0, "max": 1e6})
+    navigation_reward: str = field(default="signed", metadata={"choices": NAVIGATION_REWARDS})
 
     def __post_init__(self) -> None:
         if self.evaluation_jitter >= self.evaluation_ticks:

@@ -20,11 +20,11 @@ def task_code(task: str) -> int:
 
 @jit
 def credit(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray, odometry: np.ndarray,
-           collected: np.ndarray, task: int, n_obstacle: int) -> None:
+           collected: np.ndarray, task: int, n_obstacle: int, forward_only: bool) -> None:
     """Add one tick's reward to each credited robot's accumulated fitness.
 
     navigation: v_t (1 - |v_r|) min_i a_i, with achieved (odometry) velocities and the
-    obstacle readings; foraging: food items collected.
+    obstacle readings (v_t read as max(v_t, 0) when forward_only); foraging: food items collected.
     """
     for i in range(fitness.shape[0]):
         if not credited[i]:
@@ -35,19 +35,23 @@ def credit(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray, odome
             m = 1.0
             for j in range(n_obstacle):
                 m = min(m, sensors[i, j])
-            fitness[i] += odometry[i, 0] * (1.0 - abs(odometry[i, 1])) * m
+            v_t = max(odometry[i, 0], 0.0) if forward_only else odometry[i, 0]
+            fitness[i] += v_t * (1.0 - abs(odometry[i, 1])) * m
 
 
-def navigation_row(obstacle: Sequence[float], v_t: float, v_r: float) -> float:
+def navigation_row(obstacle: Sequence[float], v_t: float, v_r: float, forward_only: bool) -> float:
     """One tick's navigation reward on Python floats, as `credit` computes it (same order)."""
     m = 1.0
     for a in obstacle:
         m = min(m, a)
+    if forward_only:
+        v_t = max(v_t, 0.0)
     return v_t * (1.0 - abs(v_r)) * m
 
 
 def _credit_lists(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray,
-                  odometry: np.ndarray, collected: np.ndarray, task: int, n_obstacle: int) -> None:
+                  odometry: np.ndarray, collected: np.ndarray, task: int, n_obstacle: int,
+                  forward_only: bool) -> None:
     """`credit` for the uncompiled path: the same arithmetic in the same order on Python
     numbers (numpy scalars are ~10x slower), so the results are bit-identical."""
     for i, c in enumerate(credited.tolist()):
@@ -57,7 +61,8 @@ def _credit_lists(fitness: np.ndarray, credited: np.ndarray, sensors: np.ndarray
             fitness[i] = fitness.item(i) + collected.item(i)
         else:
             vt, vr = odometry[i].tolist()
-            fitness[i] = fitness.item(i) + navigation_row(sensors[i, :n_obstacle].tolist(), vt, vr)
+            fitness[i] = fitness.item(i) + navigation_row(sensors[i, :n_obstacle].tolist(), vt, vr,
+                                                          forward_only)
 
 
 if not JIT:

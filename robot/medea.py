@@ -184,6 +184,7 @@ class RobotBatch:
         self.config = config
         self.rngs = list(rngs)
         self.task = fitness.task_code(task)
+        self.forward_only = config.navigation_reward == "forward"
         self.select = selection(selection_name, config.tournament_k)
         self.n_sensors = n_sensors
         self.n_genes = controller.genome_size(n_sensors)
@@ -244,7 +245,7 @@ class RobotBatch:
             self.start_tick[:] = tick
             self._started = True
         fitness.credit(self.fitness, self.credited, sensors, odometry, collected, self.task,
-                       min(8, self.n_sensors))
+                       min(8, self.n_sensors), self.forward_only)
         finished: list[GenerationRecord] = []
         if self._due:
             for i in np.flatnonzero(self.remaining <= 0):

@@ -55,7 +55,8 @@ class ScalarRobots(RobotBatch):
                 fit[i] = fit[i] + collected[i]
             else:
                 row = readings[i]
-                fit[i] = fit[i] + navigation_row(row[:n_obstacle], row[n_s], row[n_s + 1])
+                fit[i] = fit[i] + navigation_row(row[:n_obstacle], row[n_s], row[n_s + 1],
+                                                self.forward_only)
         finished: list[GenerationRecord] = []
         if self._due:
             for i, left in enumerate(self.remaining):

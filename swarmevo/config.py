@@ -77,7 +77,7 @@ class Config:
         lines: list[str] = []
         for name, values in self.to_dict().items():
             lines.append(f"[{name}]")
-            lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items())
+            lines.extend(f"{k} = {toml_value(v)}" for k, v in values.items())
             lines.append("")
         return "\n".join(lines)
 
@@ -88,7 +88,8 @@ class Config:
         return config_from_dict(d)
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """A value as a TOML literal (floats in repr form, so they read back exactly)."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int):

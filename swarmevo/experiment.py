@@ -1,16 +1,24 @@
 """`swarmevo experiment --out DIR`: a sweep of independent runs over a grid, then its report.
 
-The grid is tasks x selections x robots x loss levels x runs (in that order);
-each grid cell is one run in its own directory
+The grid is tasks x selections x axes x runs (in that order). An axis is a config key and its
+levels: `--robots` is the axis run.robots, `--loss` is comms.loss, and `--vary KEY=V1,V2,...`
+(repeatable) adds any other key, each value validated exactly as `--set` would. Each grid cell is
+one run in its own directory, named after its axes:
 
-    DIR/<task>/<selection>/robots-<N>/loss-<p>/run-<k>/      (k = 000, 001, ...)
+    DIR/<task>/<selection>/<key>=<value>/.../run-<k>/      (k = 000, 001, ...)
 
-Seeds: cell (task, selection, robots, loss, k) runs with seed
-    numpy.random.SeedSequence(base_seed, spawn_key=(task index in robot.fitness.TASKS,
-        selection index in robot.selection.SELECTIONS, robots, round(loss * 10**6), k)
+Seeds: a cell is named by its task, its selection method, every axis value that differs from
+that key's default, and its run index k. Its seed is
+
+    numpy.random.SeedSequence(base_seed, spawn_key=<the first 16 bytes of
+        BLAKE2b("run.selection=<s>;run.task=<t>;<key>=<value>;...;run=<k>") as 4 u32, little-endian>
     ).generate_state(1)[0]                                   (a 32-bit unsigned integer)
-so a run's seed depends only on the base seed and its own cell: adding runs,
-loss levels or methods never changes the runs already made.
+
+with the keys in sorted order and the values as TOML literals (floats in repr form, e.g.
+`comms.range=40.0`). So a seed depends on names and values only, never on positions in the grid:
+adding a level, a method or an axis never reseeds a run already made, and a cell at the default
+of every axis is the study's own run (same seed, same records) whichever sweep it belongs to.
+`--reuse OTHER_DIR` copies such runs in from another sweep instead of running them again.
 
 Resuming: a run directory holding summary.json (the runner writes it last,
 atomically) is finished and skipped; one without is deleted and redone. A
@@ -29,6 +37,8 @@ Exit status: 0 done, 1 some runs failed, 2 bad arguments, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import multiprocessing
 import os
 import shutil
@@ -39,42 +49,52 @@ import tomllib
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from itertools import product
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from robot.fitness import TASKS
 from robot.selection import SELECTIONS
-from swarmevo.config import MODES, ConfigError, config_from_dict
+from swarmevo.config import MODES, Config, ConfigError, config_from_dict, resolve, toml_value
 from swarmevo.progress import Progress
 
 PRESETS: dict[str, dict[str, object]] = {
-    "paper": {"tasks": TASKS, "selections": SELECTIONS, "runs": 30, "steps": 500_000,
-              "robots": (50,), "loss": (0.0,)},
+    "paper": {"tasks": TASKS, "selections": SELECTIONS, "runs": 30, "steps": 500_000, "axes": {}},
     # quick: 40 runs of ~25 generations, measured 30 s on 2 cores (5 runs: p can reach < 0.01)
     "quick": {"tasks": TASKS, "selections": SELECTIONS, "runs": 5, "steps": 50_000,
-              "robots": (20,), "loss": (0.0,)},
+              "axes": {"run.robots": (20,)}},
 }
+SHORT_AXES = {"robots": "run.robots", "loss": "comms.loss"}
+"""Flags that are axes under another name."""
+FIXED_KEYS = {"run.task": "--tasks", "run.selection": "--selections", "run.steps": "--steps",
+              "run.seed": "--seed (the base seed)", "run.mode": "--mode"}
+"""Keys a sweep sets itself: --vary refuses them, naming the flag to use."""
+NEUTRAL_KEYS = ("run.mode", "run.record")
+"""Keys that do not change a run's records (the two modes give identical records; sweeps do
+not record): ignored when a finished run is compared with a cell."""
 STOP_GRACE_S = 5.0  # after Ctrl-C: time for runs to stop on their own before being signalled
 STOP_TIMEOUT_S = 30.0  # then time to stop on SIGTERM before being killed
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One run of the grid."""
+    """One run of the grid: its task, method, the value of each axis (key, value) and run index."""
 
     task: str
     selection: str
-    robots: int
-    loss: float
+    axes: tuple[tuple[str, Any], ...]
     run: int
 
 
-def grid(tasks: Sequence[str], selections: Sequence[str], robots: Sequence[int],
-         losses: Sequence[float], runs: int) -> list[Cell]:
-    """Every cell, in the documented order (task, selection, robots, loss, run)."""
-    return [Cell(t, s, n, p, k) for t in tasks for s in selections for n in robots
-            for p in losses for k in range(runs)]
+def grid(tasks: Sequence[str], selections: Sequence[str],
+         axes: dict[str, Sequence[Any]], runs: int) -> list[Cell]:
+    """Every cell, in the documented order (task, selection, each axis in order, run)."""
+    keys = list(axes)
+    return [Cell(t, s, tuple(zip(keys, values, strict=True)), k)
+            for t in tasks for s in selections
+            for values in product(*(axes[key] for key in keys)) for k in range(runs)]
 
 
 def shard(cells: Sequence[Cell], index: int, count: int) -> list[Cell]:
@@ -84,27 +104,67 @@ def shard(cells: Sequence[Cell], index: int, count: int) -> list[Cell]:
     return list(cells[index - 1::count])
 
 
+_DEFAULTS = Config().to_dict()
+
+
+def default_of(key: str) -> Any:
+    """The configuration default of `section.name`."""
+    section, _, name = key.partition(".")
+    return _DEFAULTS[section][name]
+
+
+def cell_name(cell: Cell) -> str:
+    """What a cell's seed is derived from (module docstring): its task, method, the axis values
+    that differ from their defaults, and its run index."""
+    named = {"run.task": cell.task, "run.selection": cell.selection}
+    named.update((k, v) for k, v in cell.axes if v != default_of(k))
+    return ";".join(f"{k}={toml_value(named[k])}" for k in sorted(named)) + f";run={cell.run}"
+
+
 def cell_seed(base_seed: int, cell: Cell) -> int:
-    """The run's seed, derived from the base seed and the cell alone (module docstring)."""
-    key = (TASKS.index(cell.task), SELECTIONS.index(cell.selection), cell.robots,
-           round(cell.loss * 1_000_000), cell.run)
+    """The run's seed, derived from the base seed and the cell's name alone (module docstring)."""
+    digest = hashlib.blake2b(cell_name(cell).encode(), digest_size=16).digest()
+    key = tuple(int(w) for w in np.frombuffer(digest, "<u4"))
     return int(np.random.SeedSequence(base_seed, spawn_key=key).generate_state(1)[0])
+
+
+def path_value(value: Any) -> str:
+    """An axis value as a path component: TOML's spelling, a float without a trailing .0."""
+    text = toml_value(value).strip('"')
+    return text[:-2] if isinstance(value, float) and text.endswith(".0") else text
 
 
 def run_dir(root: Path, cell: Cell) -> Path:
     """Where the cell's run lives under the sweep directory."""
-    return (root / cell.task / cell.selection / f"robots-{cell.robots}"
-            / f"loss-{cell.loss:g}" / f"run-{cell.run:03d}")
+    path = root / cell.task / cell.selection
+    for key, value in cell.axes:
+        path = path / f"{key}={path_value(value)}"
+    return path / f"run-{cell.run:03d}"
 
 
 def run_settings(cell: Cell, steps: int, base_seed: int, mode: str) -> dict[str, dict[str, object]]:
     """The run's configuration as a nested dict (swarmevo.config.config_from_dict's input)."""
-    return {
-        "run": {"mode": mode, "task": cell.task, "selection": cell.selection,
-                "robots": cell.robots, "steps": steps, "seed": cell_seed(base_seed, cell),
-                "record": False},
-        "comms": {"loss": cell.loss},
-    }
+    settings: dict[str, dict[str, object]] = {
+        "run": {"mode": mode, "task": cell.task, "selection": cell.selection, "steps": steps,
+                "seed": cell_seed(base_seed, cell), "record": False}}
+    for key, value in cell.axes:
+        section, _, name = key.partition(".")
+        settings.setdefault(section, {})[name] = value
+    return settings
+
+
+def axis_levels(key: str, raw_values: Sequence[str]) -> tuple[Any, ...]:
+    """The validated, typed levels of an axis; ConfigError naming the key (as --set would)."""
+    if key in FIXED_KEYS:
+        raise ConfigError(f"--vary {key}: set by the sweep itself; use {FIXED_KEYS[key]}")
+    section, _, name = key.partition(".")
+    levels: list[Any] = []
+    for raw in raw_values:
+        config = resolve(None, [f"{key}={raw}"])
+        value = getattr(getattr(config, section), name)
+        if value not in levels:
+            levels.append(value)
+    return tuple(levels)
 
 
 def is_finished(path: Path) -> bool:
@@ -149,6 +209,44 @@ def foreign_run(jobs: Sequence[tuple[dict, Path]]) -> str | None:
         if problem:
             return problem
     return None
+
+
+def results_key(config: dict[str, dict[str, object]]) -> str:
+    """What makes two runs the same run: their whole resolved configuration, less NEUTRAL_KEYS."""
+    resolved = config_from_dict(config).to_dict()
+    for key in NEUTRAL_KEYS:
+        section, _, name = key.partition(".")
+        resolved[section].pop(name, None)
+    return json.dumps(resolved, sort_keys=True)
+
+
+def finished_runs(root: Path) -> dict[str, Path]:
+    """The finished runs under root (any depth), by results_key; unreadable ones are left out."""
+    found: dict[str, Path] = {}
+    for summary in sorted(Path(root).rglob("summary.json")):
+        try:
+            config = tomllib.loads((summary.parent / "config.toml").read_text())
+            found.setdefault(results_key(config), summary.parent)
+        except (OSError, tomllib.TOMLDecodeError, ConfigError):
+            continue
+    return found
+
+
+def reuse(jobs: Sequence[tuple[dict, Path]], source: Path) -> list[tuple[dict, Path]]:
+    """Copy in, from the sweep under `source`, each finished run that is the same run as a job's
+    (same configuration, seed included: inline runs are bit-for-bit reproducible); returns the
+    jobs that still have to run."""
+    found = finished_runs(source)
+    todo = []
+    for settings, path in jobs:
+        same = found.get(results_key(settings))
+        if same is None or same.resolve() == path.resolve():
+            todo.append((settings, path))
+            continue
+        if path.exists():
+            shutil.rmtree(path)
+        shutil.copytree(same, path)
+    return todo
 
 
 def execute_run(settings: dict[str, dict[str, object]], out: Path) -> dict:
@@ -312,6 +410,18 @@ def _losses(text: str) -> tuple[float, ...]:
     return values
 
 
+def _vary(text: str) -> tuple[str, tuple[str, ...]]:
+    """'section.key=v1,v2' -> (key, raw values); the values are validated in main()."""
+    key, sep, values = text.partition("=")
+    key = key.strip()
+    section, dot, name = key.partition(".")
+    raw = tuple(v.strip() for v in values.split(",")) if sep else ()
+    if not (section and dot and name) or not raw or "" in raw:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed (section.key=v1,v2,... as for --set, e.g. comms.range=40,80)")
+    return key, raw
+
+
 def _shard(text: str) -> tuple[int, int]:
     try:
         index, count = (int(x) for x in text.split("/"))
@@ -338,8 +448,16 @@ def parser() -> argparse.ArgumentParser:
                    help="comma list of " + ", ".join(SELECTIONS))
     p.add_argument("--runs", type=_positive, metavar="N", help="independent runs per grid cell")
     p.add_argument("--steps", type=_positive, metavar="N", help="simulation steps per run")
-    p.add_argument("--robots", type=_positives, metavar="LIST", help="swarm size(s), comma list")
-    p.add_argument("--loss", type=_losses, metavar="LIST", help="packet loss probabilities, comma list")
+    p.add_argument("--robots", type=_positives, metavar="LIST",
+                   help="swarm size(s), comma list (the axis run.robots)")
+    p.add_argument("--loss", type=_losses, metavar="LIST",
+                   help="packet loss probabilities, comma list (the axis comms.loss)")
+    p.add_argument("--vary", type=_vary, action="append", default=[], metavar="KEY=V1,V2",
+                   help="one more axis: a config key and its levels, each checked as --set "
+                        "would (repeatable), e.g. --vary comms.range=40,80,160")
+    p.add_argument("--reuse", type=Path, metavar="DIR",
+                   help="copy finished runs that are the same run (same config and seed) from "
+                        "the sweep under DIR instead of running them again")
     p.add_argument("--seed", type=_seed, default=0, metavar="N", help="base seed (default 0)")
     p.add_argument("--mode", choices=MODES, default="inline", help="runner mode (default inline)")
     p.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, metavar="N",
@@ -349,14 +467,31 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def sweep_axes(args: argparse.Namespace) -> dict[str, tuple[Any, ...]]:
+    """The grid's axes, in order: the preset's, then --robots, --loss and each --vary.
+    ConfigError (naming the key) for a bad level or a key given twice."""
+    axes: dict[str, tuple[Any, ...]] = {}
+    given = [(SHORT_AXES[flag], tuple(str(v) for v in getattr(args, flag)))
+             for flag in SHORT_AXES if getattr(args, flag) is not None] + list(args.vary)
+    for key, raw in given:
+        if key in axes:
+            raise ConfigError(f"--vary {key}: this axis is given twice")
+        axes[key] = axis_levels(key, raw)
+    for key, levels in PRESETS[args.preset]["axes"].items():
+        if key not in axes:
+            axes = {key: tuple(levels), **axes}
+    return axes
+
+
 def plan(args: argparse.Namespace) -> list[tuple[dict, Path]]:
     """The (settings, run directory) of every cell this invocation is responsible for."""
-    axes = {k: getattr(args, k) if getattr(args, k) is not None else v
-            for k, v in PRESETS[args.preset].items()}
-    cells = grid(axes["tasks"], axes["selections"], axes["robots"], axes["loss"], axes["runs"])
+    preset = PRESETS[args.preset]
+    value = {k: getattr(args, k) if getattr(args, k) is not None else preset[k]
+             for k in ("tasks", "selections", "runs", "steps")}
+    cells = grid(value["tasks"], value["selections"], sweep_axes(args), value["runs"])
     if args.shard:
         cells = shard(cells, *args.shard)
-    return [(run_settings(c, axes["steps"], args.seed, args.mode), run_dir(args.out, c))
+    return [(run_settings(c, value["steps"], args.seed, args.mode), run_dir(args.out, c))
             for c in cells]
 
 
@@ -367,8 +502,11 @@ def main(argv: list[str]) -> int:
     if args.out.exists() and not args.out.is_dir():
         print(f"{prog}: --out: {args.out} exists and is not a directory", file=sys.stderr)
         return 2
-    jobs = plan(args)
+    if args.reuse is not None and not args.reuse.is_dir():
+        print(f"{prog}: --reuse: {args.reuse} is not a directory", file=sys.stderr)
+        return 2
     try:
+        jobs = plan(args)
         for settings, _ in jobs:
             config_from_dict(settings)
     except ConfigError as error:
@@ -379,6 +517,8 @@ def main(argv: list[str]) -> int:
         print(f"{prog}: --out: {problem}; use another --out", file=sys.stderr)
         return 2
     todo = pending(jobs)
+    if args.reuse is not None:
+        todo = reuse(todo, args.reuse)
     finished = len(jobs) - len(todo)
     tty = sys.stdout.isatty()
     label = f"runs ({finished} done before)" if finished else "runs"

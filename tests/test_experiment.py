@@ -18,6 +18,7 @@ from analysis.rundir import GENERATION_COLUMNS
 from swarmevo.config import config_from_dict
 from swarmevo.experiment import (
     Cell,
+    Outcome,
     cell_seed,
     foreign_run,
     grid,
@@ -29,8 +30,7 @@ from swarmevo.experiment import (
     sweep,
 )
 
-FULL_GRID = grid(("navigation", "foraging"), ("best", "rank", "tournament", "random"),
-                 (50,), (0.0,), 30)
+FULL_GRID = grid(("navigation", "foraging"), ("best", "rank", "tournament", "random"), {}, 30)
 LOG = "SWARMEVO_TEST_RUN_LOG"
 INTERRUPT = "SWARMEVO_TEST_INTERRUPT"
 SLEEP = "SWARMEVO_TEST_SLEEP"
@@ -75,8 +75,9 @@ def _calls(log: Path) -> list[str]:
 def test_the_paper_grid_has_240_distinct_runs():
     assert len(FULL_GRID) == 240
     assert len({run_dir(Path("d"), c) for c in FULL_GRID}) == 240
-    assert run_dir(Path("d"), Cell("foraging", "rank", 50, 0.25, 7)) == Path(
-        "d/foraging/rank/robots-50/loss-0.25/run-007")
+    assert run_dir(Path("d"), FULL_GRID[0]) == Path("d/navigation/best/run-000")
+    cell = Cell("foraging", "rank", (("run.robots", 50), ("comms.loss", 0.25)), 7)
+    assert run_dir(Path("d"), cell) == Path("d/foraging/rank/run.robots=50/comms.loss=0.25/run-007")
 
 
 @pytest.mark.parametrize("count", [1, 2, 3, 7, 240, 500])
@@ -98,16 +99,33 @@ def test_shard_index_is_1_based_and_checked():
 def test_seeds_depend_only_on_base_seed_and_cell():
     seeds = [cell_seed(7, c) for c in FULL_GRID]
     assert len(set(seeds)) == len(seeds)
-    bigger = grid(("foraging", "navigation"), ("random", "best"), (20, 50), (0.0, 0.5), 40)
-    cell = Cell("navigation", "best", 50, 0.0, 3)
-    assert cell in bigger
+    cell = Cell("navigation", "best", (), 3)
     assert cell_seed(7, cell) == seeds[FULL_GRID.index(cell)]
     assert cell_seed(8, cell) != cell_seed(7, cell)
     assert all(0 <= s < 2**32 for s in seeds)
 
 
+def test_seeds_are_named_not_positional():
+    base = grid(("foraging",), ("best", "rank"), {"comms.range": (40.0, 80.0)}, 3)
+    seeds = {c: cell_seed(0, c) for c in base}
+    # a method, a level and a run inserted before the existing ones, and an axis added
+    wider = grid(("navigation", "foraging"), ("random", "best", "tournament", "rank"),
+                 {"robot.tournament_k": (2, 4), "comms.range": (20.0, 40.0, 80.0)}, 5)
+    by_name = {(c.task, c.selection, dict(c.axes)["comms.range"], c.run): cell_seed(0, c)
+               for c in wider if dict(c.axes)["robot.tournament_k"] == 2}
+    for c, seed in seeds.items():
+        assert by_name[(c.task, c.selection, dict(c.axes)["comms.range"], c.run)] == seed
+    # an axis at its default names the same run as no axis at all: the study's own cell
+    assert cell_seed(0, Cell("foraging", "best", (("comms.range", 80.0),), 2)) == \
+        cell_seed(0, Cell("foraging", "best", (), 2))
+    assert cell_seed(0, Cell("foraging", "best", (("comms.range", 40.0),), 2)) != \
+        cell_seed(0, Cell("foraging", "best", (), 2))
+    assert len(set(seeds.values())) == len(seeds)
+
+
 def test_settings_are_a_valid_config():
-    settings = run_settings(Cell("foraging", "tournament", 20, 0.5, 1), 6000, 3, "inline")
+    cell = Cell("foraging", "tournament", (("run.robots", 20), ("comms.loss", 0.5)), 1)
+    settings = run_settings(cell, 6000, 3, "inline")
     config = config_from_dict(settings)
     assert (config.run.task, config.run.selection, config.run.robots, config.run.steps,
             config.comms.loss) == ("foraging", "tournament", 20, 6000, 0.5)
@@ -115,7 +133,7 @@ def test_settings_are_a_valid_config():
 
 def test_resume_after_an_interruption_redoes_only_the_unfinished_run(tmp_path, monkeypatch):
     root, log = tmp_path / "sweep", tmp_path / "calls.log"
-    jobs = _jobs(root, grid(("navigation",), ("best",), (10,), (0.0,), 3))
+    jobs = _jobs(root, grid(("navigation",), ("best",), {"run.robots": (10,)}, 3))
     first, interrupted, never_started = (path for _, path in jobs)
     monkeypatch.setenv(LOG, str(log))
     monkeypatch.setenv(INTERRUPT, interrupted.name)
@@ -141,7 +159,7 @@ def test_resume_after_an_interruption_redoes_only_the_unfinished_run(tmp_path, m
 
 def test_a_failing_run_is_reported_and_the_others_finish(tmp_path, monkeypatch):
     root, log = tmp_path / "sweep", tmp_path / "calls.log"
-    jobs = _jobs(root, grid(("foraging",), ("rank", "random"), (10,), (0.0,), 1))
+    jobs = _jobs(root, grid(("foraging",), ("rank", "random"), {"run.robots": (10,)}, 1))
     bad_settings = {**jobs[0][0], "run": {**jobs[0][0]["run"], "selection": "unknown"}}
     monkeypatch.setenv(LOG, str(log))
     outcome = sweep([(bad_settings, jobs[0][1]), jobs[1]], workers=2, run_one=fake_run)
@@ -152,7 +170,7 @@ def test_a_failing_run_is_reported_and_the_others_finish(tmp_path, monkeypatch):
 
 def test_a_finished_run_with_other_settings_is_refused(tmp_path, monkeypatch):
     monkeypatch.setenv(LOG, str(tmp_path / "calls.log"))
-    cell = Cell("navigation", "best", 10, 0.0, 0)
+    cell = Cell("navigation", "best", (("run.robots", 10),), 0)
     settings, path = _jobs(tmp_path, [cell], steps=1000)[0]
     fake_run(settings, path)
     assert foreign_run([(settings, path)]) is None
@@ -164,7 +182,7 @@ def test_the_sweeps_runs_make_every_file_of_the_report(tmp_path, monkeypatch):
     root = tmp_path / "sweep"
     monkeypatch.setenv(LOG, str(tmp_path / "calls.log"))
     cells = grid(("navigation", "foraging"), ("best", "rank", "tournament", "random"),
-                 (10,), (0.0, 0.5), 2)
+                 {"run.robots": (10,), "comms.loss": (0.0, 0.5)}, 2)
     outcome = sweep(_jobs(root, cells), workers=2, run_one=fake_run)
     assert len(outcome.finished) == len(cells) and not outcome.failed
     report = analyze(root)
@@ -214,7 +232,7 @@ import test_experiment as t
 from pathlib import Path
 from swarmevo import experiment
 experiment.STOP_GRACE_S = 0.5
-jobs = t._jobs(Path({str(root)!r}), experiment.grid(("navigation",), ("best",), (10,), (0.0,), 4))
+jobs = t._jobs(Path({str(root)!r}), experiment.grid(("navigation",), ("best",), {{"run.robots": (10,)}}, 4))
 outcome = experiment.sweep(jobs, workers=2, run_one=t.fake_run)
 print("interrupted", outcome.interrupted, len(outcome.finished))
 """
@@ -241,7 +259,7 @@ def test_quick_preset_end_to_end_produces_the_report(tmp_path, capsys):
             "--workers", "2", "--out", str(root)]
     assert main(argv) == 0
     _check_report(root / "report", 16)
-    run = run_dir(root, Cell("foraging", "best", 4, 0.0, 1))
+    run = run_dir(root, Cell("foraging", "best", (("run.robots", 4),), 1))
     summary = json.loads((run / "summary.json").read_text())
     fs = SwarmFitness(4)
     with open(run / "generations.csv") as f:
@@ -273,6 +291,65 @@ def test_bad_arguments_exit_2_naming_the_flag(tmp_path, capsys, argv, flag):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and flag in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("vary", "named"), [
+    ("comms.range=40,-5", "comms.range"),
+    ("comms.rnage=40", "comms.rnage"),
+    ("robot.tournament_k=2,two", "robot.tournament_k"),
+    ("run.seed=1,2", "--seed"),
+    ("run.selection=best", "--selections"),
+])
+def test_bad_vary_levels_exit_2_naming_the_key(tmp_path, capsys, vary, named):
+    out = tmp_path / "never"
+    assert main(["--preset", "quick", "--vary", vary, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and named in err
+    assert not out.exists()
+
+
+def test_vary_twice_and_malformed_vary_are_refused(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["--vary", "comms.loss=0", "--loss", "0.5", "--out", str(out)]) == 2
+    assert "comms.loss" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["--vary", "comms.range", "--out", str(out)])
+    assert exit_.value.code == 2 and "--vary" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_vary_makes_named_directories_and_reuse_copies_the_same_runs(tmp_path, monkeypatch):
+    from swarmevo import experiment
+
+    monkeypatch.setenv(LOG, str(tmp_path / "calls.log"))
+    monkeypatch.setattr(experiment, "execute_run", fake_run)
+    study = tmp_path / "study"
+    common = ["--tasks", "foraging", "--selections", "best", "--runs", "2", "--steps", "1000",
+              "--workers", "1"]
+    monkeypatch.setattr(experiment, "sweep", lambda jobs, workers, on_update=None:
+                        _serial(jobs))
+    assert main([*common, "--out", str(study)]) == 0
+    sens = tmp_path / "sens"
+    assert main([*common, "--vary", "comms.range=40,80", "--out", str(sens),
+                 "--reuse", str(study)]) == 0
+    made = sorted(str(p.parent.relative_to(sens)) for p in sens.rglob("summary.json")
+                  if "report" not in p.parts)
+    assert made == ["foraging/best/comms.range=40/run-000", "foraging/best/comms.range=40/run-001",
+                    "foraging/best/comms.range=80/run-000", "foraging/best/comms.range=80/run-001"]
+    ran = _calls(tmp_path / "calls.log")
+    assert len(ran) == 4 and all("comms.range=40" in r for r in ran[2:])  # the 80s were copied
+    for k in ("000", "001"):
+        same = sens / "foraging/best/comms.range=80" / f"run-{k}"
+        assert (same / "summary.json").read_text() == \
+            (study / "foraging/best" / f"run-{k}" / "summary.json").read_text()
+
+
+def _serial(jobs):
+    outcome = Outcome()
+    for settings, path in jobs:
+        fake_run(settings, path)
+        outcome.finished.append(path)
+    return outcome
 
 
 def test_out_is_required():

@@ -48,17 +48,20 @@ def test_generation_record_and_foraging_credit():
 
 
 def test_navigation_fitness_of_a_hand_built_trajectory():
-    fitness = np.zeros(1)
+    fitness, forward = np.zeros(1), np.zeros(1)
     traj = [  # (v_t, v_r, min sensor)
-        (1.0, 0.0, 1.0), (0.5, 0.5, 1.0), (1.0, 0.0, 0.25), (-1.0, 0.0, 1.0), (1.0, 1.0, 1.0)]
+        (1.0, 0.0, 1.0), (0.5, 0.5, 1.0), (1.0, 0.0, 0.25), (-1.0, 0.0, 1.0), (1.0, 1.0, 1.0),
+        (-0.5, 0.5, 1.0)]
     for vt, vr, m in traj:
         sensors = np.ones((1, 8))
         sensors[0, 3] = m
-        credit(fitness, np.array([True]), sensors, np.array([[vt, vr]]), np.zeros(1, np.int64),
-               0, 8)
+        for f, forward_only in ((fitness, False), (forward, True)):
+            credit(f, np.array([True]), sensors, np.array([[vt, vr]]), np.zeros(1, np.int64),
+                   0, 8, forward_only)
         np.testing.assert_allclose(navigation_reward(sensors, np.array([[vt, vr]])),
                                    [vt * (1 - abs(vr)) * m])
-    assert fitness[0] == 1.0 + 0.25 + 0.25 - 1.0 + 0.0
+    assert fitness[0] == 1.0 + 0.25 + 0.25 - 1.0 + 0.0 - 0.25
+    assert forward[0] == 1.0 + 0.25 + 0.25 + 0.0 + 0.0 + 0.0  # backwards earns nothing
 
 
 def test_heard_keeps_one_entry_per_genome_latest_fitness_wins():

@@ -8,7 +8,8 @@ from world.config import WorldConfig
 from world.core import World
 
 
-def reference_readings(positions, angles, food, walls, r, rf, rng_, with_food, n_rays=8):
+def reference_readings(positions, angles, food, walls, r, rf, rng_, with_food, n_rays=8,
+                       food_through_walls=True):
     """Brute force: every ray against every wall, robot and food disc, same formulas."""
     n = len(positions)
     out = np.ones((n, 2 * n_rays if with_food else n_rays))
@@ -20,13 +21,14 @@ def reference_readings(positions, angles, food, walls, r, rf, rng_, with_food, n
         for k in range(n_rays):
             ux, uy = ca * rc[k] - sa * rs[k], sa * rc[k] + ca * rs[k]
             hits = [sensors.ray_segment.py_func(px, py, ux, uy, *w) for w in walls]
+            wall = min([h for h in hits if h >= 0], default=math.inf)
             hits += [sensors.ray_disc.py_func(px, py, ux, uy, *positions[j], r)
                      for j in range(n) if j != i]
             hits = [h for h in hits if h >= 0]
             out[i, k] = sensors.activation.py_func(min(hits) if hits else -1.0, r, rng_)
             if with_food:
                 fh = [sensors.ray_disc.py_func(px, py, ux, uy, *f, rf) for f in food]
-                fh = [h for h in fh if h >= 0]
+                fh = [h for h in fh if h >= 0 and (food_through_walls or h < wall)]
                 out[i, n_rays + k] = sensors.activation.py_func(min(fh) if fh else -1.0, r, rng_)
     return out
 
@@ -37,17 +39,33 @@ def run_kernel(world: World):
 
 
 @pytest.mark.parametrize("crowded", [False, True])
-def test_sensor_kernel_matches_brute_force(crowded, rng):
-    cfg = WorldConfig(width=400, height=300, food=60) if crowded else WorldConfig()
+@pytest.mark.parametrize("through_walls", [True, False])
+def test_sensor_kernel_matches_brute_force(crowded, through_walls, rng):
+    cfg = WorldConfig(width=400, height=300, food=60, food_rays_through_walls=through_walls) \
+        if crowded else WorldConfig(food_rays_through_walls=through_walls)
     n = 60 if crowded else 50
     world = World(cfg, n, True, np.random.default_rng(3 if crowded else 4))
     for _ in range(50):
         world.step(rng.uniform(-1, 1, (n, 2)))
     got = run_kernel(world)
     want = reference_readings(world.positions, world.angles, world.food, world.walls,
-                              cfg.robot_radius, cfg.food_radius, cfg.sensor_range, True)
+                              cfg.robot_radius, cfg.food_radius, cfg.sensor_range, True,
+                              food_through_walls=through_walls)
     assert np.array_equal(got, want)
     assert (got < 1).any()
+
+
+def test_food_behind_a_wall_is_seen_only_through_walls():
+    seen = []
+    for through in (True, False):
+        cfg = WorldConfig(interior_walls=False, food=1, food_rays_through_walls=through)
+        world = World(cfg, 1, True, np.random.default_rng(0))
+        # facing the right wall from 30 away; the food item 20 beyond it (outside the arena)
+        world.positions[0] = (cfg.width - 30.0, 400.0)
+        world.angles[0] = 0.0
+        world.food[0] = (cfg.width + 20.0, 400.0)
+        seen.append(run_kernel(world)[0, 8])
+    assert seen[0] < 1.0 and seen[1] == 1.0
 
 
 def test_ray_against_wall_reads_exact_activation():

@@ -5,7 +5,11 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """Arena, bodies, sensors and food. Interior walls are placed relative to width and height."""
+    """Arena, bodies, sensors and food. Interior walls are placed relative to width and height.
+
+    food_rays_through_walls: food rays see food behind walls (true, the default: the article does
+    not say, and food sensors are not obstacle sensors); false stops a food ray at the first wall.
+    Robots never hide food from food rays."""
 
     width: float = field(default=1400.0, metadata={"min": 100.0, "max": 1e6})
     height: float = field(default=800.0, metadata={"min": 100.0, "max": 1e6})
@@ -16,3 +20,4 @@ class WorldConfig:
     max_speed: float = field(default=2.0, metadata={"min": 0.01, "max": 100.0})
     max_turn_deg: float = field(default=30.0, metadata={"min": 0.1, "max": 180.0})
     interior_walls: bool = True
+    food_rays_through_walls: bool = True

@@ -150,5 +150,6 @@ class World:
         c = self.config
         sensors.sense(self.positions, self.angles, self.food, self.walls, c.robot_radius,
                       c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
+                      c.food_rays_through_walls,
                       self.cell, self.nx, self.ny, self._robot_start, self._robot_order,
                       self._food_start, self._food_order, self.sensors)

@@ -87,11 +87,13 @@ def activation(s: float, robot_radius: float, sensor_range: float) -> float:
 @njit(cache=True)
 def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np.ndarray,
           robot_radius: float, food_radius: float, sensor_range: float,
-          ray_cos: np.ndarray, ray_sin: np.ndarray, with_food: bool,
+          ray_cos: np.ndarray, ray_sin: np.ndarray, with_food: bool, food_through_walls: bool,
           cell: float, nx: int, ny: int,
           robot_start: np.ndarray, robot_order: np.ndarray,
           food_start: np.ndarray, food_order: np.ndarray, out: np.ndarray) -> None:
-    """Fill out (N, n_rays or 2*n_rays): obstacle readings, then food readings."""
+    """Fill out (N, n_rays or 2*n_rays): obstacle readings, then food readings. Food rays see
+    through robots; through walls too unless `food_through_walls` is false, when a food item
+    behind the first wall on a ray is not seen."""
     n = positions.shape[0]
     n_rays = ray_cos.shape[0]
     reach = robot_radius + sensor_range
@@ -101,6 +103,7 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
         bin_points(food, n_food, cell, nx, ny, food_start, food_order)
     dirs = np.empty((n_rays, 2))
     best = np.empty(n_rays)
+    wall = np.full(n_rays, -1.0)
     for i in range(n):
         px = positions[i, 0]
         py = positions[i, 1]
@@ -118,6 +121,9 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
                 s = ray_segment(px, py, dirs[k, 0], dirs[k, 1], x0, y0, x1, y1)
                 if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
                     best[k] = s
+        if not food_through_walls:
+            for k in range(n_rays):
+                wall[k] = best[k]
         cxi = min(nx - 1, max(0, int(px / cell)))
         cyi = min(ny - 1, max(0, int(py / cell)))
         lim = (reach + robot_radius) ** 2
@@ -156,7 +162,8 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
                     for k in range(n_rays):
                         s = ray_disc(px, py, dirs[k, 0], dirs[k, 1], food[j, 0], food[j, 1],
                                      food_radius)
-                        if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
+                        if s >= 0.0 and (best[k] < 0.0 or s < best[k]) and \
+                                (wall[k] < 0.0 or s < wall[k]):
                             best[k] = s
         for k in range(n_rays):
             out[i, n_rays + k] = activation(best[k], robot_radius, sensor_range)
