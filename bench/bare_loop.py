@@ -18,13 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from comms.session import (  # noqa: E402
-    BOUNDED_ROBOTS,
-    direct_callback,
-    free_port,
-    open_session,
-    publisher,
-)
+from comms.session import direct_callback, free_port, open_session, publisher  # noqa: E402
+from robot.config import SMALL_PROCESS  # noqa: E402
 
 SENSE_BYTES, ACT_BYTES, BROADCAST_BYTES = 168, 32, 328
 
@@ -36,7 +31,7 @@ def burn(us: float) -> None:
 
 
 def robot(endpoint: str, first: int, last: int, broadcast: bool, work_us: float = 0.0) -> None:
-    session = open_session("client", [endpoint], bounded_output=last - first + 1 <= BOUNDED_ROBOTS)
+    session = open_session("client", [endpoint], bounded_output=last - first + 1 <= SMALL_PROCESS)
     done = threading.Event()
     lock = threading.Lock()
     acts = {i: publisher(session, f"bare/robot/{i}/act") for i in range(first, last + 1)}

@@ -14,15 +14,11 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms import auth, random_streams, runfile
+from comms import auth, random_streams, runfile, tasks
 from comms import protocol as P
 from comms.broker import Broker
 from comms.config import CommsConfig
 from comms.session import Inflow, Mailbox, is_put, publisher, router_lost
-
-
-def genome_length(task: str) -> int:
-    return (P.n_sensors(task) + 3) * 2
 
 
 class BrokerNode:
@@ -37,7 +33,7 @@ class BrokerNode:
         self.steps = int(run["steps"])
         self.lockstep = run.get("clock", "lockstep") == "lockstep"
         self.deadline_s = float(run.get("deadline_s", 2.0))
-        self.genes = genome_length(run["task"])
+        self.genes = tasks.task(run["task"]).genome_size
         self.core = Broker(CommsConfig(**doc["comms"]), self.n, self.genes,
                            random_streams.broker_rng(int(run["seed"])))
         self.pending: dict[int, dict[int, bytes]] = {}

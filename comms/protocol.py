@@ -15,9 +15,10 @@ from typing import Any
 
 import numpy as np
 
+from comms import tasks
+
 VERSION = 1
 HEADER = struct.Struct("<BBHI")
-N_RAYS = 8
 
 
 class Kind(IntEnum):
@@ -46,8 +47,8 @@ BROKER_UP = 32     # the world sees a broker: a robot listening at t - 1 waits f
 
 
 def n_sensors(task: str) -> int:
-    """Sensor readings per robot: 8 obstacle rays, plus 8 food rays when foraging."""
-    return 2 * N_RAYS if task == "foraging" else N_RAYS
+    """Sensor readings per robot in SENSE for the task named `task` (comms/tasks.py)."""
+    return tasks.task(task).n_sensors
 
 
 class KeyExprs:

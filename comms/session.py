@@ -28,11 +28,10 @@ BLOCK = zenoh.CongestionControl.BLOCK
 # would stop the very thread that frees it. Measured: a process of 200 robots stalled until the
 # world's deadline twice in 300 ticks, and a router under a flood of garbage stalled 5 s and
 # dropped a link. Every other session keeps its writer (tx) on a thread of its own
-# (WRITER_THREAD). A ZENOH_RUNTIME set by the user wins.
+# (WRITER_THREAD). A ZENOH_RUNTIME set by the user wins. The robot node decides
+# (robot.config.SMALL_PROCESS: ~0.5 KB a robot per tick).
 SHARED_THREAD = "(rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
 WRITER_THREAD = "(rx: (handover: app), acc: (handover: app), net: (handover: app))"
-# A robot process hosting up to this many robots puts ~0.5 KB a robot per tick: bounded output.
-BOUNDED_ROBOTS = 16
 # zenoh's reader takes a zeroed buffer of the batch size for every batch it reads when none is
 # free (memset was ~3 % of the world process's time with the default 64 KiB). Our messages are
 # well under 16 KiB (a larger one is fragmented and put together again by zenoh); measured: the

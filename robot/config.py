@@ -2,9 +2,12 @@
 
 from dataclasses import dataclass, field
 
-SMALL_BATCH = 16
-"""A robot process hosting fewer robots runs the numpy-free tick (robot/scalar.py) with the
-kernels uncompiled (no numba in memory); a larger one compiles them."""
+SMALL_PROCESS = 15
+"""A robot process hosting at most this many robots is small: its batch runs uncompiled, on
+Python lists (no numpy call per tick, no numba in memory: ~50 MB a process), and its zenoh
+session runs on one thread (its output per message is small and bounded, comms/session.py).
+With 50 one-robot processes on 2 cores, numpy's per-call cost and cache footprint outweighed
+the arithmetic (a median of 163 ticks/s with arrays, 194 with lists, interleaved runs)."""
 
 NAVIGATION_REWARDS = ("signed", "forward")
 """How the navigation reward reads v_t: "signed" is the article's formula as written (driving

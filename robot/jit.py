@@ -1,22 +1,22 @@
-"""Optional compilation of the robot kernels.
+"""The compiled form of the robot kernels, made on demand.
 
-numba costs ~50 MB of memory per process, too much for a one-robot process; with
-SWARMEVO_JIT=0 in the environment (before robot modules are imported) the kernels run as plain
-Python. They use only math.* functions and sequential float arithmetic, so both paths give
-bit-identical results (tested).
+Every kernel (controller.act, the task rewards, medea.advance and medea.hear) is plain Python
+over sequences. A batch made with compiled=False runs them as they are, on Python lists: no
+numba in the process (~50 MB less, which matters for a process per robot). A compiled batch
+runs the same functions compiled by numba on arrays, cached on disk. Each kernel calls nothing
+outside its own file, so a change to a kernel is a change to the file numba's cache checks.
 """
 
-import os
+from collections.abc import Callable
 
-ENABLED = os.environ.get("SWARMEVO_JIT", "1") != "0"
+_made: dict[Callable, Callable] = {}
 
-if ENABLED:
-    from numba import njit
 
-    def jit(f):
-        return njit(cache=True)(f)
-else:
+def compiled(kernel: Callable) -> Callable:
+    """`kernel` compiled by numba (imported on the first call)."""
+    made = _made.get(kernel)
+    if made is None:
+        from numba import njit
 
-    def jit(f):
-        f.py_func = f
-        return f
+        made = _made[kernel] = njit(cache=True)(kernel)
+    return made

@@ -1,14 +1,18 @@
-"""The mEDEA variant for a batch of k robots; the same results for any k.
+"""The mEDEA variant for a batch of k robots; the same results for any k and either form.
 
 Per tick, each robot: (1) credits the outcome of its previous action (reported in this tick's
-observation) to its fitness if that action was an evaluation action; (2) changes phase when
-its phase is over: evaluation -> listening, listening -> selection + mutation -> evaluation;
+readings) to its fitness if that action was an evaluation action; (2) changes phase when its
+phase is over: evaluation -> listening, listening -> selection + mutation -> evaluation;
 (3) acts: the controller while evaluating (and broadcasts its genome with its current
 fitness), zero velocity while listening. Genomes delivered to a listening robot enter `heard`,
 one entry per (sender, sender's generation); hearing a genome again updates its fitness.
 
 Every robot draws from its own generator only (T_e, selection, mutation, initial genome),
-and the kernels loop per robot, so batching changes nothing.
+and the kernels loop per robot, so batching changes nothing. The per-tick rules are kernels
+written once in plain Python over sequences (the task's reward in comms/tasks.py,
+controller.act, and `advance` and `hear` below); a batch runs them either as they are on Python
+lists (compiled=False: small robot processes, numba never imported) or compiled by numba on
+arrays (compiled=True), with the same float operations in the same order: the same bits.
 """
 
 import math
@@ -17,28 +21,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from robot import controller, fitness
+from comms import tasks
+from robot import controller
 from robot.config import RobotConfig
-from robot.jit import ENABLED as JIT
-from robot.jit import jit
 from robot.mutation import mutate
 from robot.selection import selection
-
-
-def advance_rows(remaining: list[int], evaluating: Sequence[bool], credited: list[bool]) -> tuple:
-    """`_advance` on Python lists, in place: (n evaluating, any phase now over)."""
-    remaining[:] = [r - 1 for r in remaining]
-    credited[:] = evaluating
-    return sum(evaluating), min(remaining) <= 0
-
-
-def _advance_lists(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray) -> tuple:
-    """`_advance` for the uncompiled path, with `advance_rows`."""
-    rem, cred = remaining.tolist(), credited.tolist()
-    counts = advance_rows(rem, evaluating.tolist(), cred)
-    remaining[:] = rem
-    credited[:] = cred
-    return counts
 
 
 class GenerationRecord(NamedTuple):
@@ -56,216 +43,193 @@ class GenerationRecord(NamedTuple):
     chosen_rank: int
 
 
-@jit
-def _advance(remaining: np.ndarray, evaluating: np.ndarray, credited: np.ndarray) -> tuple:
-    """End-of-tick bookkeeping: count down phases; returns (n evaluating, any phase now over)."""
-    n_eval = 0
-    due = False
-    for i in range(remaining.shape[0]):
+def advance(remaining, evaluating, credited, due) -> tuple:
+    """End-of-tick phase bookkeeping: count every phase down, remember who acted as an evaluator
+    (credited next tick), and list in `due` the robots whose phase is over (they change phase
+    at the start of the next tick). Returns (robots evaluating, robots due)."""
+    n_evaluating = 0
+    n_due = 0
+    for i in range(len(remaining)):
         remaining[i] -= 1
         credited[i] = evaluating[i]
         if evaluating[i]:
-            n_eval += 1
+            n_evaluating += 1
         if remaining[i] <= 0:
-            due = True
-    return n_eval, due
+            due[n_due] = i
+            n_due += 1
+    return n_evaluating, n_due
 
 
-if not JIT:
-    _advance = _advance_lists  # noqa: F811
-
-
-@jit
-def _hear(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
-          generations: np.ndarray, fit: np.ndarray, genomes: np.ndarray, evaluating: np.ndarray,
-          heard_sender: np.ndarray, heard_generation: np.ndarray, heard_fitness: np.ndarray,
-          heard_genome: np.ndarray, heard_n: np.ndarray, first: int) -> tuple:
-    """Store deliveries [first:] in `heard`; returns (index where capacity ran out or -1, rejected)."""
-    cap = heard_sender.shape[1]
-    n_genes = heard_genome.shape[2]
+def hear(local_of, receivers, senders, generations, fit, genomes, evaluating, heard_sender,
+         heard_generation, heard_fitness, heard_genome, heard_n, first, n_genes) -> tuple:
+    """Genome intake: deliveries [first:] into `heard` of listening robots; one entry per
+    (sender, generation), a repeat updating the entry's fitness. A delivery to an unknown
+    robot, or with the wrong genome length or a non-finite fitness or gene, is rejected.
+    Returns (index of the delivery that found its robot's `heard` full, or -1; rejected)."""
     rejected = 0
-    for d in range(first, receivers.shape[0]):
+    for d in range(first, len(receivers)):
         r = receivers[d]
-        if r < 0 or r >= local_of.shape[0]:
+        if r < 0 or r >= len(local_of):
             rejected += 1
             continue
         i = local_of[r]
         if i < 0 or evaluating[i]:
             continue
-        if genomes.shape[1] != n_genes or not math.isfinite(fit[d]):
-            rejected += 1
-            continue
-        ok = True
-        for g in range(n_genes):
-            if not math.isfinite(genomes[d, g]):
-                ok = False
-                break
+        genome = genomes[d]
+        ok = len(genome) == n_genes and math.isfinite(fit[d])
+        g = 0
+        while ok and g < n_genes:
+            ok = math.isfinite(genome[g])
+            g += 1
         if not ok:
             rejected += 1
             continue
+        n = heard_n[i]
         found = -1
-        for h in range(heard_n[i]):
-            if heard_sender[i, h] == senders[d] and heard_generation[i, h] == generations[d]:
+        for h in range(n):
+            if heard_sender[i][h] == senders[d] and heard_generation[i][h] == generations[d]:
                 found = h
                 break
         if found >= 0:
-            heard_fitness[i, found] = fit[d]
+            heard_fitness[i][found] = fit[d]
             continue
-        h = heard_n[i]
-        if h == cap:
+        if n == len(heard_sender[i]):
             return d, rejected
-        heard_sender[i, h] = senders[d]
-        heard_generation[i, h] = generations[d]
-        heard_fitness[i, h] = fit[d]
-        for g in range(n_genes):
-            heard_genome[i, h, g] = genomes[d, g]
-        heard_n[i] = h + 1
-    return -1, rejected
-
-
-def _hear_lists(local_of: np.ndarray, receivers: np.ndarray, senders: np.ndarray,
-                generations: np.ndarray, fit: np.ndarray, genomes: np.ndarray,
-                evaluating: Sequence[bool], heard_sender: np.ndarray,
-                heard_generation: np.ndarray, heard_fitness: np.ndarray,
-                heard_genome: np.ndarray, heard_n: np.ndarray, first: int) -> tuple:
-    """`_hear` for the uncompiled path: every delivery's checks at once (numpy), the rest on
-    Python numbers, a stored genome copied as one row. The same entries and counts."""
-    cap = heard_sender.shape[1]
-    n_local = local_of.shape[0]
-    fit_of = fit.tolist()
-    good = (np.isfinite(fit) & np.isfinite(genomes).all(axis=1)).tolist() \
-        if genomes.shape[1] == heard_genome.shape[2] else [False] * len(fit_of)
-    to, sender_of, generation_of = receivers.tolist(), senders.tolist(), generations.tolist()
-    rejected = 0
-    for d in range(first, len(to)):
-        r = to[d]
-        if r < 0 or r >= n_local:
-            rejected += 1
-            continue
-        i = int(local_of[r])
-        if i < 0 or evaluating[i]:
-            continue
-        if not good[d]:
-            rejected += 1
-            continue
-        n = int(heard_n[i])
-        pairs = zip(heard_sender[i, :n].tolist(), heard_generation[i, :n].tolist(), strict=True)
-        found = next((h for h, key in enumerate(pairs)
-                      if key == (sender_of[d], generation_of[d])), -1)
-        if found >= 0:
-            heard_fitness[i, found] = fit_of[d]
-            continue
-        if n == cap:
-            return d, rejected
-        heard_sender[i, n] = sender_of[d]
-        heard_generation[i, n] = generation_of[d]
-        heard_fitness[i, n] = fit_of[d]
-        heard_genome[i, n] = genomes[d]
+        heard_sender[i][n] = senders[d]
+        heard_generation[i][n] = generations[d]
+        heard_fitness[i][n] = fit[d]
+        heard_genome[i][n][:] = genome
         heard_n[i] = n + 1
     return -1, rejected
 
 
-if not JIT:
-    _hear = _hear_lists  # noqa: F811
-
-
 class RobotBatch:
-    """k robots with global ids `ids`, each with its own generator in `rngs` (same order)."""
+    """k robots with global ids `ids`, each with its own generator in `rngs` (same order).
 
-    _hear = staticmethod(_hear)
+    compiled=True keeps the per-robot state in numpy arrays and runs the kernels compiled;
+    compiled=False keeps it in Python lists and runs them as plain Python (no numpy call per
+    tick, numba never imported). Read the state (fitness, generation, genomes, evaluating,
+    actions, heard_*) through either as sequences indexed by robot.
+    """
 
-    def __init__(self, ids: Sequence[int], n_sensors: int, task: str, selection_name: str,
-                 config: RobotConfig, rngs: Sequence[np.random.Generator],
-                 n_robots_total: int | None = None) -> None:
-        self.ids = np.asarray(ids, dtype=np.int64)
-        k = self.ids.size
+    HEARD_CAPACITY = 8
+
+    def __init__(self, ids: Sequence[int], task: str, selection_name: str, config: RobotConfig,
+                 rngs: Sequence[np.random.Generator], n_robots_total: int | None = None, *,
+                 compiled: bool = True) -> None:
+        self.ids = [int(i) for i in ids]
+        k = len(self.ids)
         if len(rngs) != k:
             raise ValueError("one generator per robot is required")
         self.config = config
         self.rngs = list(rngs)
-        self.task = fitness.task_code(task)
-        self.forward_only = config.navigation_reward == "forward"
+        self.task = tasks.task(task)
         self.select = selection(selection_name, config.tournament_k)
-        self.n_sensors = n_sensors
-        self.n_genes = controller.genome_size(n_sensors)
-        total = int(self.ids.max()) + 1 if n_robots_total is None else n_robots_total
-        self.local_of = np.full(total, -1, dtype=np.int64)
-        self.local_of[self.ids] = np.arange(k)
+        self.forward_only = config.navigation_reward == "forward"
+        self.n_sensors = self.task.n_sensors
+        self.n_genes = self.task.genome_size
+        self.compiled = compiled
+        if compiled:
+            from robot.jit import compiled as compile_kernel
 
-        self.genomes = np.empty((k, self.n_genes))
-        self.remaining = np.empty(k, dtype=np.int64)
+            self._reward, self._act, self._advance, self._hear = (
+                compile_kernel(f) for f in (self.task.reward, controller.act, advance, hear))
+        else:
+            self._reward, self._act, self._advance, self._hear = (
+                self.task.reward, controller.act, advance, hear)
+        total = max(self.ids) + 1 if n_robots_total is None else n_robots_total
+        local_of = np.full(total, -1, dtype=np.int64)
+        local_of[self.ids] = np.arange(k)
+
+        genomes = np.empty((k, self.n_genes))
+        remaining = np.empty(k, dtype=np.int64)
         for i, rng in enumerate(self.rngs):
-            self.genomes[i] = rng.uniform(-config.init_range, config.init_range, self.n_genes)
-            self.remaining[i] = self._evaluation_length(rng)
-        self.fitness = np.zeros(k)
-        self.generation = np.zeros(k, dtype=np.int64)
-        self.start_tick = np.zeros(k, dtype=np.int64)
+            genomes[i] = rng.uniform(-config.init_range, config.init_range, self.n_genes)
+            remaining[i] = self._evaluation_length(rng)
+        self.local_of = self._store(local_of)
+        self.genomes = self._store(genomes)
+        self.remaining = self._store(remaining)
+        self.fitness = self._store(np.zeros(k))
+        self.generation = self._store(np.zeros(k, dtype=np.int64))
+        self.start_tick = self._store(np.zeros(k, dtype=np.int64))
+        self.evaluating = self._store(np.ones(k, dtype=np.bool_))
+        self.credited = self._store(np.zeros(k, dtype=np.bool_))
+        self.previous = self._store(np.zeros((k, 2)))
+        self.actions = self._store(np.zeros((k, 2)))
+        self._due = self._store(np.zeros(k, dtype=np.int64))
+        self._n_due = 0
         self._started = False
-        self.evaluating = np.ones(k, dtype=np.bool_)
-        self.credited = np.zeros(k, dtype=np.bool_)
-        self.previous = np.zeros((k, 2))
-        self.actions = np.zeros((k, 2))
-        self._due = False
         self.n_evaluating = k
         self.rejected = 0
-        self._allocate_heard(8)
+        self.heard_n = self._store(np.zeros(k, dtype=np.int64))
+        self._allocate_heard(self.HEARD_CAPACITY)
+
+    def _store(self, array: np.ndarray):
+        """State as this form keeps it: the array itself, or nested Python lists."""
+        return array if self.compiled else array.tolist()
 
     @property
     def listening(self) -> np.ndarray:
         """Mask of robots in their listening phase (after the last step)."""
-        return ~self.evaluating
+        return ~np.asarray(self.evaluating, dtype=bool)
 
     def _evaluation_length(self, rng: np.random.Generator) -> int:
         c = self.config
         return c.evaluation_ticks - int(rng.integers(0, c.evaluation_jitter, endpoint=True))
 
     def _allocate_heard(self, capacity: int) -> None:
-        k = self.ids.size
-        old = getattr(self, "heard_n", None)
+        """Room for `capacity` heard entries per robot, keeping the entries held."""
+        k, held = len(self.ids), getattr(self, "heard_sender", None)
         sender = np.zeros((k, capacity), dtype=np.int64)
         generation = np.zeros((k, capacity), dtype=np.int64)
         fit = np.zeros((k, capacity))
         genome = np.zeros((k, capacity, self.n_genes))
-        if old is not None:
-            h = self.heard_sender.shape[1]
+        if held is not None:
+            h = len(held[0])
             sender[:, :h] = self.heard_sender
             generation[:, :h] = self.heard_generation
             fit[:, :h] = self.heard_fitness
             genome[:, :h] = self.heard_genome
-        else:
-            self.heard_n = np.zeros(k, dtype=np.int64)
-        self.heard_sender, self.heard_generation = sender, generation
-        self.heard_fitness, self.heard_genome = fit, genome
+        self.heard_sender, self.heard_generation = self._store(sender), self._store(generation)
+        self.heard_fitness, self.heard_genome = self._store(fit), self._store(genome)
 
     def step(self, tick: int, sensors: np.ndarray, odometry: np.ndarray,
              collected: np.ndarray) -> list[GenerationRecord]:
-        """One tick for the batch; commands land in `self.actions`, the broadcasting set is
-        `self.evaluating` (with `generation`, `fitness`, `genomes`). Returns finished generations."""
-        if not self._started:  # a robot that joins a run late starts its first generation now
-            self.start_tick[:] = tick
-            self._started = True
-        fitness.credit(self.fitness, self.credited, sensors, odometry, collected, self.task,
-                       min(8, self.n_sensors), self.forward_only)
-        finished: list[GenerationRecord] = []
-        if self._due:
-            for i in np.flatnonzero(self.remaining <= 0):
-                self._change_phase(int(i), tick, finished)
-        controller.act(self.genomes, sensors, self.previous, self.evaluating, self.actions)
-        self.n_evaluating, self._due = _advance(self.remaining, self.evaluating, self.credited)
-        return finished
+        """`step_rows` with the sensors (k, S) and odometry (k, 2) apart."""
+        return self.step_rows(tick, np.hstack([sensors, odometry]), collected)
 
     def step_rows(self, tick: int, readings: Sequence[Sequence[float]],
                   collected: Sequence[int]) -> list[GenerationRecord]:
-        """`step` with each robot's readings in one row: its sensors, then its odometry."""
-        values = np.array(readings, dtype=float)
-        s = self.n_sensors
-        return self.step(tick, values[:, :s], values[:, s:], np.array(collected, dtype=np.int64))
+        """One tick for the batch, each robot's readings one row (comms/tasks.py: its sensors,
+        then its odometry). Commands land in `actions`, the broadcasting set is `evaluating`
+        (with `generation`, `fitness`, `genomes`). Returns the generations finished."""
+        if self.compiled:
+            readings = np.asarray(readings, dtype=np.float64)
+            collected = np.asarray(collected, dtype=np.int64)
+        elif isinstance(readings, np.ndarray):
+            readings, collected = readings.tolist(), np.asarray(collected).tolist()
+        if not self._started:  # a robot that joins a run late starts its first generation now
+            for i in range(len(self.ids)):
+                self.start_tick[i] = tick
+            self._started = True
+        self._reward(self.fitness, self.credited, readings, collected, self.n_sensors,
+                     self.forward_only)
+        finished: list[GenerationRecord] = []
+        for q in range(self._n_due):
+            self._change_phase(int(self._due[q]), tick, finished)
+        self._act(self.genomes, readings, self.previous, self.actions, self.evaluating,
+                  self.n_sensors)
+        self.n_evaluating, self._n_due = self._advance(self.remaining, self.evaluating,
+                                                       self.credited, self._due)
+        return finished
 
     def outputs(self) -> tuple[list, list, list, list]:
         """(actions, generation, fitness, evaluating) of the last step as Python lists, for
         encoding; read only."""
-        return (self.actions.tolist(), self.generation.tolist(), self.fitness.tolist(),
-                self.evaluating.tolist())
+        if self.compiled:
+            return (self.actions.tolist(), self.generation.tolist(), self.fitness.tolist(),
+                    self.evaluating.tolist())
+        return self.actions, self.generation, self.fitness, self.evaluating
 
     def _change_phase(self, i: int, tick: int, finished: list[GenerationRecord]) -> None:
         if self.evaluating[i]:
@@ -275,22 +239,26 @@ class RobotBatch:
         finished.append(self._select(i, tick))
 
     def _select(self, i: int, tick: int) -> GenerationRecord:
+        """Selection over `heard` and the own genome, then mutation: the next generation."""
         rng, n = self.rngs[i], int(self.heard_n[i])
         pool = np.empty(n + 1)
-        pool[:n] = self.heard_fitness[i, :n]
+        pool[:n] = self.heard_fitness[i][:n]
         pool[n] = self.fitness[i]
         chosen = self.select(pool, rng)
         if chosen == n:
-            parent, base = int(self.ids[i]), self.genomes[i]
+            parent, base = self.ids[i], self.genomes[i]
         else:
-            parent, base = int(self.heard_sender[i, chosen]), self.heard_genome[i, chosen]
-        record = GenerationRecord(int(self.ids[i]), int(self.generation[i]),
-                                  int(self.start_tick[i]), tick, float(self.fitness[i]),
-                                  parent, n + 1, 1 + int((pool > pool[chosen]).sum()))
-        self.genomes[i] = mutate(base, self.config.sigma, rng, self.config.gene_clip)
+            parent, base = int(self.heard_sender[i][chosen]), self.heard_genome[i][chosen]
+        record = GenerationRecord(self.ids[i], int(self.generation[i]), int(self.start_tick[i]),
+                                  tick, float(self.fitness[i]), parent, n + 1,
+                                  1 + int((pool > pool[chosen]).sum()))
+        child = mutate(np.asarray(base, dtype=np.float64), self.config.sigma, rng,
+                       self.config.gene_clip)
+        self.genomes[i] = self._store(child)
         self.generation[i] += 1
         self.fitness[i] = 0.0
-        self.previous[i] = (0.0, 0.0)
+        self.previous[i][0] = 0.0
+        self.previous[i][1] = 0.0
         self.heard_n[i] = 0
         self.evaluating[i] = True
         self.remaining[i] = self._evaluation_length(rng)
@@ -303,12 +271,20 @@ class RobotBatch:
 
         A genome of the wrong length or with NaN/inf (genes or fitness) is rejected and counted.
         """
+        if self.compiled:
+            deliveries = (np.asarray(receivers, np.int64), np.asarray(senders, np.int64),
+                          np.asarray(generations, np.int64), np.asarray(fit, np.float64),
+                          np.asarray(genomes, np.float64))
+        else:
+            deliveries = tuple(np.asarray(a).tolist()
+                               for a in (receivers, senders, generations, fit, genomes))
         first = 0
         while True:
-            first, rejected = self._hear(self.local_of, receivers, senders, generations, fit, genomes,
-                                    self.evaluating, self.heard_sender, self.heard_generation,
-                                    self.heard_fitness, self.heard_genome, self.heard_n, first)
+            first, rejected = self._hear(self.local_of, *deliveries, self.evaluating,
+                                         self.heard_sender, self.heard_generation,
+                                         self.heard_fitness, self.heard_genome, self.heard_n,
+                                         first, self.n_genes)
             self.rejected += rejected
             if first < 0:
                 return
-            self._allocate_heard(2 * self.heard_sender.shape[1])
+            self._allocate_heard(2 * len(self.heard_sender[0]))

@@ -18,10 +18,9 @@ import zenoh
 
 from comms import auth, random_streams, runfile
 from comms import protocol as P
-from comms.session import BOUNDED_ROBOTS, Mailbox, is_put, publisher, router_lost
-from robot.config import SMALL_BATCH, RobotConfig
+from comms.session import Mailbox, is_put, publisher, router_lost
+from robot.config import SMALL_PROCESS, RobotConfig
 from robot.medea import RobotBatch
-from robot.scalar import ScalarRobots
 
 NEED_INBOX = P.ACT_RECEIVED | P.LISTENING | P.BROKER_UP
 _NO_INBOX: dict = {}
@@ -49,10 +48,9 @@ class RobotNode:
             raise ValueError(f"--ids must be within 0..{n - 1}")
         self.lockstep = run.get("clock", "lockstep") == "lockstep"
         seed = int(run["seed"])
-        batch = ScalarRobots if len(ids) < SMALL_BATCH else RobotBatch
-        self.batch = batch(ids, P.n_sensors(run["task"]), run["task"], run["selection"],
-                           RobotConfig(**doc["robot"]),
-                           [random_streams.robot_rng(seed, i, incarnation) for i in ids], n)
+        self.batch = RobotBatch(ids, run["task"], run["selection"], RobotConfig(**doc["robot"]),
+                                [random_streams.robot_rng(seed, i, incarnation) for i in ids], n,
+                                compiled=len(ids) > SMALL_PROCESS)
         self.incarnation = incarnation
         self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
@@ -238,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         ids = parse_ids(args.ids)
     except ValueError as e:
         p.error(str(e))
-    doc, keys, session = runfile.join(args, bounded_output=len(ids) <= BOUNDED_ROBOTS)
+    doc, keys, session = runfile.join(args, bounded_output=len(ids) <= SMALL_PROCESS)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:

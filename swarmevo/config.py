@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from comms.config import CommsConfig
+from comms.tasks import TASKS
 from robot.config import RobotConfig
-from robot.fitness import TASKS
 from robot.selection import SELECTIONS
 from world.config import WorldConfig
 
@@ -32,7 +32,7 @@ class RunConfig:
     distributed mode, the clock, the lockstep deadline, robots per process and the broker's host."""
 
     mode: str = field(default="distributed", metadata={"choices": MODES})
-    task: str = field(default="foraging", metadata={"choices": TASKS})
+    task: str = field(default="foraging", metadata={"choices": tuple(TASKS)})
     selection: str = field(default="best", metadata={"choices": SELECTIONS})
     robots: int = field(default=50, metadata={"min": 1, "max": 65_535})
     steps: int = field(default=6000, metadata={"min": 1, "max": 2**32 - 2})

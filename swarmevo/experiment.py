@@ -55,15 +55,15 @@ from typing import Any
 
 import numpy as np
 
-from robot.fitness import TASKS
+from comms.tasks import TASKS
 from robot.selection import SELECTIONS
 from swarmevo.config import MODES, Config, ConfigError, config_from_dict, resolve, toml_value
 from swarmevo.progress import Progress
 
 PRESETS: dict[str, dict[str, object]] = {
-    "paper": {"tasks": TASKS, "selections": SELECTIONS, "runs": 30, "steps": 500_000, "axes": {}},
+    "paper": {"tasks": tuple(TASKS), "selections": SELECTIONS, "runs": 30, "steps": 500_000, "axes": {}},
     # quick: 40 runs of ~25 generations, measured 30 s on 2 cores (5 runs: p can reach < 0.01)
-    "quick": {"tasks": TASKS, "selections": SELECTIONS, "runs": 5, "steps": 50_000,
+    "quick": {"tasks": tuple(TASKS), "selections": SELECTIONS, "runs": 5, "steps": 50_000,
               "axes": {"run.robots": (20,)}},
 }
 SHORT_AXES = {"robots": "run.robots", "loss": "comms.loss"}
@@ -442,7 +442,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                    help="paper: the study (2 x 4 x 30 runs x 500000 steps, 50 robots); "
                         "quick: a small grid for trying things (default: paper)")
-    p.add_argument("--tasks", type=_names(TASKS, "task"), metavar="LIST",
+    p.add_argument("--tasks", type=_names(tuple(TASKS), "task"), metavar="LIST",
                    help="comma list of " + ", ".join(TASKS))
     p.add_argument("--selections", type=_names(SELECTIONS, "selection"), metavar="LIST",
                    help="comma list of " + ", ".join(SELECTIONS))

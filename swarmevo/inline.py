@@ -6,6 +6,7 @@ from typing import Any
 
 from analysis.live.rrd_writer import open_recording
 from analysis.rundir import GenerationsWriter, SwarmFitness, write_json_atomic, write_text_atomic
+from comms.tasks import N_RAYS
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation
@@ -19,8 +20,8 @@ def observe_world(rec, sim: Simulation, tick: int) -> None:
     rays = w.sensors if rec.record_rays else None
     rec.world_state(tick, w.positions, w.angles, ~sim.robots.evaluating,
                     w.food if w.foraging else None,
-                    None if rays is None else rays[:, :8],
-                    None if rays is None or not w.foraging else rays[:, 8:])
+                    None if rays is None else rays[:, :N_RAYS],
+                    None if rays is None or not w.foraging else rays[:, N_RAYS:])
 
 
 def observe_deliveries(rec, sim: Simulation, tick: int) -> None:

@@ -7,12 +7,11 @@ deliveries -> the world applies the commands and senses (readings for t + 1).
 
 import numpy as np
 
-from comms import random_streams
+from comms import random_streams, tasks
 from comms.broker import Broker, Deliveries
-from robot.controller import genome_size
 from robot.medea import GenerationRecord, RobotBatch
 from swarmevo.config import Config
-from world.core import World, n_sensors
+from world.core import World
 
 
 class Simulation:
@@ -21,20 +20,20 @@ class Simulation:
     def __init__(self, config: Config) -> None:
         run = config.run
         self.config = config
-        foraging = run.task == "foraging"
-        self.world = World(config.world, run.robots, foraging, random_streams.world_rng(run.seed))
-        s = n_sensors(foraging)
+        task = tasks.task(run.task)
+        self.world = World(config.world, run.robots, task, random_streams.world_rng(run.seed))
         self.robots = RobotBatch(
-            range(run.robots), s, run.task, run.selection, config.robot,
+            range(run.robots), run.task, run.selection, config.robot,
             [random_streams.robot_rng(run.seed, i) for i in range(run.robots)], run.robots)
-        self.broker = Broker(config.comms, run.robots, genome_size(s), random_streams.broker_rng(run.seed))
+        self.broker = Broker(config.comms, run.robots, task.genome_size,
+                             random_streams.broker_rng(run.seed))
         self.tick = 0
-        self.deliveries: Deliveries = Deliveries.empty(genome_size(s))
+        self.deliveries: Deliveries = Deliveries.empty(task.genome_size)
 
     def step(self) -> list[GenerationRecord]:
         """Advance one tick; returns the generations that finished in it."""
         robots, world, tick = self.robots, self.world, self.tick
-        finished = robots.step(tick, world.sensors, world.odometry, world.collected)
+        finished = robots.step_rows(tick, world.readings, world.collected)
         d = self.broker.route(tick, robots.evaluating, robots.generation, robots.fitness,
                               robots.genomes, world.positions, ~robots.evaluating,
                               robots.n_evaluating)

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from comms import protocol as P
-from comms.broker_node import genome_length
 from comms.session import BLOCK, open_session
+from comms.tasks import FORAGING
 from swarmevo.config import config_from_dict
 from tests.helpers import cmdline, listening, processes_mentioning, wait_for
 
@@ -196,7 +196,7 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
         wait_for(lambda: bool(found.append(run_endpoint(out)) or found[-1]), 60, "the router")
         endpoint, run_id = found[-1]
         wait_for(lambda: listening(endpoint), 60, "the router to listen")
-        sent = flood(endpoint, run_id, genome_length("foraging"), P.n_sensors("foraging"),
+        sent = flood(endpoint, run_id, FORAGING.genome_size, FORAGING.n_sensors,
                      lambda: proc.poll() is not None, min_messages=3000)
         _, stderr = proc.communicate(timeout=120)
     finally:

@@ -62,21 +62,21 @@ def test_run_directory_contents(tmp_path):
     assert sorted(map(tuple, table[:, [3, 0]])) == list(map(tuple, table[:, [3, 0]]))
 
 
-def split_run(cfg, k):
+def split_run(cfg, k, compiled=True):
     """The inline tick order with robots hosted in batches of k (as robot processes would)."""
     sim = Simulation(cfg)
     n = cfg.run.robots
     world, broker = sim.world, sim.broker
-    batches = [RobotBatch(range(i, min(i + k, n)), world.sensors.shape[1], cfg.run.task,
-                          cfg.run.selection, cfg.robot,
-                          [random_streams.robot_rng(cfg.run.seed, j) for j in range(i, min(i + k, n))], n)
+    batches = [RobotBatch(range(i, min(i + k, n)), cfg.run.task, cfg.run.selection, cfg.robot,
+                          [random_streams.robot_rng(cfg.run.seed, j) for j in range(i, min(i + k, n))],
+                          n, compiled=compiled)
                for i in range(0, n, k)]
     records = []
     for tick in range(cfg.run.steps):
         for b in batches:
             sl = slice(b.ids[0], b.ids[-1] + 1)
-            records += b.step(tick, world.sensors[sl], world.odometry[sl], world.collected[sl])
-        cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
+            records += b.step_rows(tick, world.readings[sl], world.collected[sl])
+        cat = lambda name: np.concatenate([np.asarray(getattr(b, name)) for b in batches])  # noqa: E731
         d = broker.route(tick, cat("evaluating"), cat("generation"), cat("fitness"),
                          cat("genomes"), world.positions, ~cat("evaluating"))
         for b in batches:
@@ -85,12 +85,12 @@ def split_run(cfg, k):
     return sorted(records, key=lambda r: (r.end_tick, r.robot)), cat("genomes")
 
 
-def test_batch_size_changes_nothing():
+def test_batch_size_and_form_change_nothing():
     cfg = small(selection="tournament", loss=0.2, steps=1200)
     whole, genomes = split_run(cfg, cfg.run.robots)
     assert len(whole) > 40
-    for k in (1, 7):
-        parts, g = split_run(cfg, k)
+    for k, compiled in ((1, True), (7, True), (1, False), (7, False), (cfg.run.robots, False)):
+        parts, g = split_run(cfg, k, compiled)
         assert parts == whole
         assert np.array_equal(g, genomes)
 

@@ -1,16 +1,15 @@
 import numpy as np
 
 from comms import random_streams
+from comms.tasks import navigation_reward
 from robot.config import RobotConfig
-from robot.fitness import credit, navigation_reward
 from robot.medea import RobotBatch
 
 DEFAULT = RobotConfig()
 
 
 def batch(ids, task="foraging", selection="best", config=DEFAULT, seed=1, total=None):
-    s = 16 if task == "foraging" else 8
-    return RobotBatch(ids, s, task, selection, config,
+    return RobotBatch(ids, task, selection, config,
                       [random_streams.robot_rng(seed, i) for i in ids], total)
 
 
@@ -53,13 +52,10 @@ def test_navigation_fitness_of_a_hand_built_trajectory():
         (1.0, 0.0, 1.0), (0.5, 0.5, 1.0), (1.0, 0.0, 0.25), (-1.0, 0.0, 1.0), (1.0, 1.0, 1.0),
         (-0.5, 0.5, 1.0)]
     for vt, vr, m in traj:
-        sensors = np.ones((1, 8))
-        sensors[0, 3] = m
+        readings = [[1.0] * 8 + [vt, vr]]
+        readings[0][3] = m
         for f, forward_only in ((fitness, False), (forward, True)):
-            credit(f, np.array([True]), sensors, np.array([[vt, vr]]), np.zeros(1, np.int64),
-                   0, 8, forward_only)
-        np.testing.assert_allclose(navigation_reward(sensors, np.array([[vt, vr]])),
-                                   [vt * (1 - abs(vr)) * m])
+            navigation_reward(f, [True], readings, [0], 8, forward_only)
     assert fitness[0] == 1.0 + 0.25 + 0.25 - 1.0 + 0.0 - 0.25
     assert forward[0] == 1.0 + 0.25 + 0.25 + 0.0 + 0.0 + 0.0  # backwards earns nothing
 

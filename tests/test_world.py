@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from comms.tasks import FORAGING, NAVIGATION
 from world import arena, sensors
 from world.config import WorldConfig
 from world.core import World
@@ -44,7 +45,7 @@ def test_sensor_kernel_matches_brute_force(crowded, through_walls, rng):
     cfg = WorldConfig(width=400, height=300, food=60, food_rays_through_walls=through_walls) \
         if crowded else WorldConfig(food_rays_through_walls=through_walls)
     n = 60 if crowded else 50
-    world = World(cfg, n, True, np.random.default_rng(3 if crowded else 4))
+    world = World(cfg, n, FORAGING, np.random.default_rng(3 if crowded else 4))
     for _ in range(50):
         world.step(rng.uniform(-1, 1, (n, 2)))
     got = run_kernel(world)
@@ -59,7 +60,7 @@ def test_food_behind_a_wall_is_seen_only_through_walls():
     seen = []
     for through in (True, False):
         cfg = WorldConfig(interior_walls=False, food=1, food_rays_through_walls=through)
-        world = World(cfg, 1, True, np.random.default_rng(0))
+        world = World(cfg, 1, FORAGING, np.random.default_rng(0))
         # facing the right wall from 30 away; the food item 20 beyond it (outside the arena)
         world.positions[0] = (cfg.width - 30.0, 400.0)
         world.angles[0] = 0.0
@@ -70,7 +71,7 @@ def test_food_behind_a_wall_is_seen_only_through_walls():
 
 def test_ray_against_wall_reads_exact_activation():
     cfg = WorldConfig(interior_walls=False)
-    world = World(cfg, 1, False, np.random.default_rng(0))
+    world = World(cfg, 1, NAVIGATION, np.random.default_rng(0))
     # centre 40 from the right wall, facing it: rim-to-wall 32 of range 64 -> 0.5
     world.positions[0] = (cfg.width - 40.0, 400.0)
     world.angles[0] = 0.0
@@ -91,7 +92,7 @@ def test_ray_against_wall_reads_exact_activation():
 
 def test_ray_against_robot_and_food_exact():
     cfg = WorldConfig(interior_walls=False, food=1)
-    world = World(cfg, 2, True, np.random.default_rng(0))
+    world = World(cfg, 2, FORAGING, np.random.default_rng(0))
     world.positions[:] = [(300.0, 400.0), (340.0, 400.0)]
     world.angles[:] = [0.0, math.pi / 2]
     world.food[0] = (300.0, 440.0)
@@ -104,7 +105,7 @@ def test_ray_against_robot_and_food_exact():
 def test_robots_never_leave_the_arena(rng):
     cfg = WorldConfig(width=300, height=200, food=20)
     n = 40
-    world = World(cfg, n, True, np.random.default_rng(1))
+    world = World(cfg, n, FORAGING, np.random.default_rng(1))
     for _ in range(3000):
         world.step(rng.uniform(-1, 1, (n, 2)))
         p = world.positions
@@ -112,7 +113,7 @@ def test_robots_never_leave_the_arena(rng):
 
 
 def test_a_robot_commanding_zero_stays_put():
-    world = World(WorldConfig(), 1, True, np.random.default_rng(2))
+    world = World(WorldConfig(), 1, FORAGING, np.random.default_rng(2))
     before = (world.positions.copy(), world.angles.copy())
     for _ in range(100):
         world.step(np.zeros((1, 2)))
@@ -122,7 +123,7 @@ def test_a_robot_commanding_zero_stays_put():
 
 def test_odometry_is_achieved_normalised_speed():
     cfg = WorldConfig(interior_walls=False)
-    world = World(cfg, 1, False, np.random.default_rng(0))
+    world = World(cfg, 1, NAVIGATION, np.random.default_rng(0))
     world.bodies[0].position = (700.0, 400.0)
     world.bodies[0].angle = 0.0
     world.positions[0] = (700.0, 400.0)
@@ -141,7 +142,7 @@ def test_odometry_is_achieved_normalised_speed():
 
 def test_food_is_collected_once_and_respawned():
     cfg = WorldConfig(interior_walls=False)
-    world = World(cfg, 2, True, np.random.default_rng(5))
+    world = World(cfg, 2, FORAGING, np.random.default_rng(5))
     assert world.food.shape == (150, 2)
     target = world.food[7].copy()
     for b, p in zip(world.bodies, [target + (1.0, 0.0), target - (1.0, 0.0)], strict=True):
@@ -161,7 +162,7 @@ def test_food_is_collected_once_and_respawned():
 def test_free_position_refuses_an_impossible_arena():
     cfg = WorldConfig(width=100, height=100)
     with pytest.raises(RuntimeError, match="too crowded"):
-        World(cfg, 500, False, np.random.default_rng(0))
+        World(cfg, 500, NAVIGATION, np.random.default_rng(0))
 
 
 def test_walls_are_relative_to_arena_size():

@@ -6,17 +6,12 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from comms.tasks import N_RAYS, Task
 from world import arena, sensors
 from world.config import WorldConfig
 
-N_RAYS = 8
 _POSE = pb.BodyFields.POSITION | pb.BodyFields.ANGLE
 _VELOCITY = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
-
-
-def n_sensors(foraging: bool) -> int:
-    """Sensor inputs per robot: 8 obstacle rays, plus 8 food rays when foraging."""
-    return 2 * N_RAYS if foraging else N_RAYS
 
 
 class World:
@@ -24,16 +19,17 @@ class World:
 
     After construction and after every `step`, these arrays hold the current tick's state
     (they are updated in place; copy what you keep):
-    positions (N, 2), angles (N,), sensors (N, 8 or 16), odometry (N, 2) = achieved (v_t, v_r)
-    of the last step, normalised and clipped to [-1, 1], collected (N,) food items taken in
-    the last step, food (F, 2).
+    positions (N, 2), angles (N,), readings (N, S + 2) = each robot's row as SENSE carries it
+    (comms/tasks.py), whose views are sensors (N, S: the task's rays) and odometry (N, 2) =
+    achieved (v_t, v_r) of the last step, normalised and clipped to [-1, 1]; collected (N,) food
+    items taken in the last step, food (F, 2).
     """
 
-    def __init__(self, config: WorldConfig, n_robots: int, foraging: bool,
+    def __init__(self, config: WorldConfig, n_robots: int, task: Task,
                  rng: np.random.Generator) -> None:
         self.config = config
         self.n = n_robots
-        self.foraging = foraging
+        self.foraging = foraging = task.food
         self.rng = rng
         self.tick = 0
         self.walls = arena.walls(config)
@@ -56,8 +52,11 @@ class World:
         self.positions = np.zeros((n_robots, 2))
         self.angles = np.zeros(n_robots)
         self.food = np.zeros((n_food, 2))
-        self.sensors = np.ones((n_robots, n_sensors(foraging)))
-        self.odometry = np.zeros((n_robots, 2))
+        s = task.n_sensors
+        self.readings = np.zeros((n_robots, s + 2))
+        self.sensors = self.readings[:, :s]
+        self.odometry = self.readings[:, s:]
+        self.sensors[:] = 1.0
         self.collected = np.zeros(n_robots, dtype=np.int64)
         self.collected_total = 0
 
@@ -129,7 +128,7 @@ class World:
         self._pose_buffer.clear()
         pb.get_space_bodies(self.space, _POSE, self._pose_buffer)
         sensors.read_poses(np.frombuffer(self._pose_buffer.float_buf()), self.positions,
-                           self.angles, self.odometry, self.config.max_speed, self.max_turn)
+                           self.angles, self.readings, self.config.max_speed, self.max_turn)
         if self.foraging:
             self._collect()
         self._sense()
@@ -152,4 +151,4 @@ class World:
                       c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
                       c.food_rays_through_walls,
                       self.cell, self.nx, self.ny, self._robot_start, self._robot_order,
-                      self._food_start, self._food_order, self.sensors)
+                      self._food_start, self._food_order, self.readings)

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from comms import auth, random_streams, runfile
+from comms import auth, random_streams, runfile, tasks
 from comms import protocol as P
 from comms.session import Mailbox, is_put, publisher
 from world.config import WorldConfig
@@ -49,7 +49,7 @@ class WorldNode:
         self.deadline_s = float(run.get("deadline_s", 2.0))
         self.start_timeout_s = float(run.get("start_timeout_s", 120.0))
         self.needs_broker = run.get("broker_in", "world") == "separate"
-        self.world = World(WorldConfig(**doc["world"]), self.n, run["task"] == "foraging",
+        self.world = World(WorldConfig(**doc["world"]), self.n, tasks.task(run["task"]),
                            random_streams.world_rng(int(run["seed"])))
         self.guests = list(guests)
         self.guest_of = {tag: g for g in self.guests for tag in g.tags}

@@ -91,7 +91,8 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
           cell: float, nx: int, ny: int,
           robot_start: np.ndarray, robot_order: np.ndarray,
           food_start: np.ndarray, food_order: np.ndarray, out: np.ndarray) -> None:
-    """Fill out (N, n_rays or 2*n_rays): obstacle readings, then food readings. Food rays see
+    """Fill the first columns of out (N, >= n_rays or 2*n_rays): obstacle readings, then food
+    readings (the rows may go on: the world's readings rows end with the odometry). Food rays see
     through robots; through walls too unless `food_through_walls` is false, when a food item
     behind the first wall on a ray is not seen."""
     n = positions.shape[0]
@@ -217,9 +218,11 @@ def command_velocities(actions: np.ndarray, angles: np.ndarray, max_speed: float
 
 
 @njit(cache=True)
-def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, odometry: np.ndarray,
+def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, readings: np.ndarray,
                max_speed: float, max_turn: float) -> None:
-    """Copy poses from pymunk records (angle, x, y) and set odometry = achieved normalised speeds."""
+    """Copy poses from pymunk records (angle, x, y) and set each robot's odometry, the last two
+    entries of its readings row, to its achieved normalised speeds."""
+    v = readings.shape[1] - 2
     for i in range(positions.shape[0]):
         a = raw[3 * i]
         x = raw[3 * i + 1]
@@ -228,8 +231,8 @@ def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, odome
         sa = np.sin(angles[i])
         vt = ((x - positions[i, 0]) * ca + (y - positions[i, 1]) * sa) / max_speed
         vr = (a - angles[i]) / max_turn
-        odometry[i, 0] = min(1.0, max(-1.0, vt))
-        odometry[i, 1] = min(1.0, max(-1.0, vr))
+        readings[i, v] = min(1.0, max(-1.0, vt))
+        readings[i, v + 1] = min(1.0, max(-1.0, vr))
         positions[i, 0] = x
         positions[i, 1] = y
         angles[i] = a
