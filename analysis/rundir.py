@@ -1,4 +1,9 @@
-"""Run records: generations.csv (appended as generations finish), swarm fitness, summary.json."""
+"""Run records: generations.csv (appended as generations finish), swarm fitness, summary.json.
+
+A run is finished exactly when its summary.json exists: one process writes it, last and
+atomically (the inline runner, the distributed launcher, or a recorder started with
+--write-summary); a run that failed gets failure.json instead.
+"""
 
 import json
 import os
@@ -6,6 +11,12 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
+
+SUMMARY = "summary.json"
+FAILURE = "failure.json"
+RECORDS = "records.json"
+"""The recorder's account of a distributed run (records and every node's counts), which the
+launcher completes into summary.json or failure.json."""
 
 GENERATION_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard",
                       "chosen_rank")
@@ -100,3 +111,31 @@ def write_text_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
+
+
+def start_run(out: Path) -> None:
+    """Forget the outcome of an earlier run in the directory `out` (reused with --force), so it
+    does not look finished while this one runs."""
+    for name in (SUMMARY, FAILURE, RECORDS):
+        (Path(out) / name).unlink(missing_ok=True)
+
+
+def read_json(path: Path) -> dict:
+    """A JSON object written by write_json_atomic; {} if there is none."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def finish_run(out: Path, summary: dict, failure: str | None) -> dict:
+    """The last write of a distributed run: summary.json, or failure.json naming `failure`, with
+    `ok` set; the recorder's records.json (folded into it) goes. Returns what was written."""
+    out = Path(out)
+    summary = {**summary, "ok": failure is None}
+    if failure:
+        summary["failure"] = failure
+    write_json_atomic(out / (FAILURE if failure else SUMMARY), summary)
+    (out / RECORDS).unlink(missing_ok=True)
+    return summary

@@ -18,6 +18,7 @@ from comms import auth, random_streams, runfile
 from comms import protocol as P
 from comms.broker import Broker
 from comms.config import CommsConfig
+from comms.runconfig import RunConfig
 from comms.session import Inflow, Mailbox, is_put, publisher, router_lost
 
 
@@ -28,18 +29,16 @@ def genome_length(task: str) -> int:
 class BrokerNode:
     tags = ("state", "rejected", "end", "alive-world")
 
-    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
-                 signing: auth.MacKeys | None = None) -> None:
-        run = doc["run"]
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, run: RunConfig,
+                 comms: CommsConfig, mailbox: Mailbox, signing: auth.MacKeys | None = None) -> None:
         self.session, self.keys = session, keys
         self.lock = mailbox.lock
-        self.n = int(run["robots"])
-        self.steps = int(run["steps"])
-        self.lockstep = run.get("clock", "lockstep") == "lockstep"
-        self.deadline_s = float(run.get("deadline_s", 2.0))
-        self.genes = genome_length(run["task"])
-        self.core = Broker(CommsConfig(**doc["comms"]), self.n, self.genes,
-                           random_streams.broker_rng(int(run["seed"])))
+        self.n = run.robots
+        self.steps = run.steps
+        self.lockstep = run.lockstep
+        self.deadline_s = run.deadline_s
+        self.genes = genome_length(run.task)
+        self.core = Broker(comms, self.n, self.genes, random_streams.broker_rng(run.seed))
         self.pending: dict[int, dict[int, bytes]] = {}
         self.poses: dict[int, np.ndarray] = {}
         self.flags: dict[int, np.ndarray] = {}
@@ -52,7 +51,6 @@ class BrokerNode:
         self._waiting_since: float | None = None
         self.inbox_pubs: dict[int, zenoh.Publisher] = {}
         self.stats_pub = publisher(session, keys.stats("broker", "broker"))
-        self._dtype = P.broadcast_dtype(self.genes)
         self._generation = np.zeros(self.n, dtype=np.int64)
         self._fitness = np.zeros(self.n)
         self._genomes = np.zeros((self.n, self.genes))
@@ -130,25 +128,20 @@ class BrokerNode:
         return True
 
     def _valid_broadcast(self, rid: int, payload: bytes) -> bool:
-        if len(payload) != self._dtype.itemsize:
+        try:
+            return P.Broadcast.decode(payload, self.genes).sender == rid
+        except P.MalformedMessage:
             return False
-        r = np.frombuffer(payload, self._dtype)[0]
-        return (r["version"] == P.VERSION and r["kind"] == P.Kind.BROADCAST
-                and r["count"] == self.genes and r["sender"] == rid
-                and bool(np.isfinite(r["fitness"])) and bool(np.isfinite(r["genome"]).all()))
 
     def _decode_broadcasts(self, got: dict[int, bytes], wanted: np.ndarray) -> np.ndarray:
         """Fill generation/fitness/genomes rows of valid broadcasts; returns who broadcast."""
         wanted_ids = wanted.tolist()
         senders = sorted(i for i in got if wanted_ids[i])
-        rec, index = P.decode_many([got[i] for i in senders], self._dtype, P.Kind.BROADCAST,
-                                   self.genes)
+        rec, index = P.decode_broadcasts([got[i] for i in senders], self.genes)
         ids = np.asarray(senders, dtype=np.int64)[index]
         ok = rec["sender"] == ids
         self.foreign += int((~ok).sum())
-        finite = np.isfinite(rec["fitness"]) & np.isfinite(rec["genome"]).all(axis=1)
-        self.malformed += len(senders) - len(index) + int((ok & ~finite).sum())
-        ok &= finite
+        self.malformed += len(senders) - len(index)
         ids = ids[ok]
         self._generation[ids] = rec["generation"][ok]
         self._fitness[ids] = rec["fitness"][ok]
@@ -245,12 +238,14 @@ class BrokerNode:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = runfile.node_parser("python -m comms.broker_node", "The comms broker node.").parse_args(argv)
-    doc, keys, session = runfile.join(args)
+    parser = runfile.node_parser("python -m comms.broker_node", "The comms broker node.")
+    args = parser.parse_args(argv)
+    config, keys, session = runfile.join(parser, args)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            node = BrokerNode(session, keys, doc, mailbox, auth.MacKeys.load(args.secret_file))
+            node = BrokerNode(session, keys, config["run"], config["comms"], mailbox,
+                              auth.MacKeys.load(args.secret_file))
             mailbox.start(lambda item: node.handle(*item))
             token = session.liveliness().declare_token(keys.alive("broker"))
             end_wait: float | None = None

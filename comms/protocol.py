@@ -4,19 +4,26 @@ Every payload starts with the same 8-byte header, little-endian: version u8, kin
 tick u32. A payload whose version is not VERSION, whose kind is not the expected one, or whose
 length does not match its count is rejected with MalformedMessage (receivers count and drop it).
 Bulk fields are float64, so readings and commands cross the wire exactly.
+
+Each binary layout is written once, as named fields (`Layout`); its struct (one payload) and its
+numpy dtype (many payloads at once) are both made from that. Every node encodes and decodes
+through this module. Two decoders are per-message hot paths and use no numpy: the robot node's
+SENSE decoder (`Sense.decoder(S)`) and the world's ACT decoder (`Act.decode`), each one struct
+unpack, the checks, and a named tuple.
 """
 
 import functools
 import json
+import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 VERSION = 1
-HEADER = struct.Struct("<BBHI")
 N_RAYS = 8
 
 
@@ -109,8 +116,88 @@ class KeyExprs:
         return int(chunk)
 
 
+_CODES = {"u1": "B", "u2": "H", "u4": "I", "f8": "d"}
+
+
+class Layout:
+    """Named little-endian fields, each (name, type) or (name, type, length) for an array of
+    `length`; types u1, u2, u4, f8; no padding. The one definition of a layout, from which its
+    struct and its numpy dtype are both made."""
+
+    def __init__(self, *fields: tuple) -> None:
+        fmt, dtype, self._index, at = "<", [], {}, 0
+        for name, code, *length in fields:
+            self._index[name] = at
+            if length:
+                fmt += f"{length[0]}{_CODES[code]}"
+                dtype.append((name, "<" + code, (length[0],)))
+                at += length[0]
+            else:
+                fmt += _CODES[code]
+                dtype.append((name, "<" + code))
+                at += 1
+        self.names = tuple(f[0] for f in fields)
+        self.struct = struct.Struct(fmt)
+        self.dtype = np.dtype(dtype)
+        self.size = self.struct.size
+
+    def index(self, name: str) -> int:
+        """Where field `name` (its first value, for an array) is in struct.unpack's tuple."""
+        return self._index[name]
+
+
+_HEADER_FIELDS = (("version", "u1"), ("kind", "u1"), ("count", "u2"), ("tick", "u4"))
+HEADER = Layout(*_HEADER_FIELDS).struct
+
+
+def _message(*fields: tuple) -> Layout:
+    """The layout of a whole payload: the header, then `fields`."""
+    return Layout(*_HEADER_FIELDS, *fields)
+
+
+# A genome as BROADCAST carries it and as each INBOX row does.
+_GENOME_HEAD = (("sender", "u4"), ("generation", "u4"), ("fitness", "f8"))
+
+
+def _genome_fields(genes: int) -> tuple:
+    return (*_GENOME_HEAD, ("genome", "f8", genes))
+
+
+@functools.lru_cache(maxsize=16)
+def sense_layout(n_sensors: int) -> Layout:
+    return _message(("robot", "u4"), ("flags", "u4"), ("collected", "u4"), ("pad", "u4"),
+                    ("sensors", "f8", n_sensors), ("odometry", "f8", 2))
+
+
+ACT_LAYOUT = _message(("robot", "u4"), ("flags", "u4"), ("v_t", "f8"), ("v_r", "f8"))
+
+
+@functools.lru_cache(maxsize=16)
+def broadcast_layout(genes: int) -> Layout:
+    return _message(*_genome_fields(genes))
+
+
+_BROADCAST_HEAD = _message(*_GENOME_HEAD).struct
+INBOX_HEAD = Layout(("receiver", "u4"), ("genes", "u4"))  # after the header
+
+
+@functools.lru_cache(maxsize=16)
+def inbox_row(genes: int) -> Layout:
+    """One delivery in an INBOX."""
+    return Layout(*_genome_fields(genes))
+
+
+TELEMETRY_LAYOUT = _message(("robot", "u4"), ("generation", "u4"), ("start_tick", "u4"),
+                            ("end_tick", "u4"), ("fitness", "f8"), ("parent", "u4"),
+                            ("heard", "u4"), ("incarnation", "u4"), ("chosen_rank", "u4"))
+STATE_HEAD = Layout(("n_food", "u4"), ("reserved", "u4"))  # after the header
+MAX_GENES = 65535
+
+
 def _header(payload: bytes, kind: Kind, size: int | None = None,
             count: int | None = None) -> tuple[int, int]:
+    """(count, tick) of a payload of `kind`, checked: version, kind, then its size and count
+    when given; MalformedMessage naming what is wrong otherwise."""
     if len(payload) < HEADER.size:
         raise MalformedMessage(f"{kind.name}: {len(payload)} bytes is shorter than the header")
     version, k, n, tick = HEADER.unpack_from(payload)
@@ -125,49 +212,79 @@ def _header(payload: bytes, kind: Kind, size: int | None = None,
     return n, tick
 
 
-def _dtype(fields: list[tuple]) -> np.dtype:
-    return np.dtype([("version", "u1"), ("kind", "u1"), ("count", "<u2"), ("tick", "<u4"),
-                     *fields])
+def peek_tick(payload: bytes) -> int:
+    """The tick of any payload (no validation beyond the length; -1 if too short)."""
+    return HEADER.unpack_from(payload)[3] if len(payload) >= HEADER.size else -1
 
 
-@functools.lru_cache(maxsize=16)
-def sense_dtype(n: int) -> np.dtype:
-    return _dtype([("robot", "<u4"), ("flags", "<u4"), ("collected", "<u4"), ("pad", "<u4"),
-                   ("sensors", "<f8", (n,)), ("odometry", "<f8", (2,))])
+# -- SENSE -----------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Sense:
-    """world -> robot/<id>/sense: the readings of tick `tick` for one robot."""
+class Sense(NamedTuple):
+    """world -> robot/<id>/sense: the readings of tick `tick` for one robot. `readings` is the
+    row a robot steps on, as SENSE lays it out: the S sensor readings, then the odometry
+    (v_t, v_r)."""
 
     tick: int
     robot: int
     flags: int
     collected: int
-    sensors: np.ndarray
-    odometry: np.ndarray
+    readings: tuple[float, ...]
+
+    @property
+    def sensors(self) -> tuple[float, ...]:
+        return self.readings[:-2]
+
+    @property
+    def odometry(self) -> tuple[float, ...]:
+        return self.readings[-2:]
 
     def encode(self) -> bytes:
+        r = np.asarray(self.readings, dtype=np.float64)
         return encode_senses(self.tick, np.array([self.robot]), np.array([self.flags]),
-                             np.array([self.collected]), self.sensors[None, :],
-                             self.odometry[None, :])[0]
+                             np.array([self.collected]), r[None, :-2], r[None, -2:])[0]
+
+    @staticmethod
+    def decoder(n_sensors: int) -> Callable[[bytes], "Sense"]:
+        """The decoder of SENSE with `n_sensors` readings, what a robot node runs on every
+        SENSE: MalformedMessage for a payload of another length, version, kind or count, or
+        with a non-finite reading."""
+        return _sense_decoder(n_sensors)
 
     @staticmethod
     def decode(payload: bytes) -> "Sense":
+        """Any SENSE, its number of readings taken from its header."""
         count, _ = _header(payload, Kind.SENSE)
-        dt = sense_dtype(count)
-        if len(payload) != dt.itemsize:
-            raise MalformedMessage(f"SENSE: {len(payload)} bytes, expected {dt.itemsize}")
-        r = np.frombuffer(payload, dt)[0]
-        return Sense(int(r["tick"]), int(r["robot"]), int(r["flags"]), int(r["collected"]),
-                     r["sensors"].copy(), r["odometry"].copy())
+        return _sense_decoder(count)(payload)
+
+
+@functools.lru_cache(maxsize=16)
+def _sense_decoder(n_sensors: int) -> Callable[[bytes], Sense]:
+    layout = sense_layout(n_sensors)
+    unpack, size = layout.struct.unpack, layout.size
+    version, kind, count, tick, robot, flags, collected, first = (layout.index(name) for name in (
+        "version", "kind", "count", "tick", "robot", "flags", "collected", "sensors"))
+    sense, new, finite = int(Kind.SENSE), tuple.__new__, math.isfinite
+
+    def decode(payload: bytes) -> Sense:
+        if len(payload) == size:
+            f = unpack(payload)
+            if f[version] == VERSION and f[kind] == sense and f[count] == n_sensors:
+                readings = f[first:]
+                if all(map(finite, readings)):
+                    return new(Sense, (f[tick], f[robot], f[flags], f[collected], readings))
+                raise MalformedMessage("SENSE: a reading is not finite")
+        _header(payload, Kind.SENSE, size, n_sensors)
+        raise AssertionError("unreachable: the header check raised")
+
+    return decode
 
 
 def encode_senses(tick: int, robots: np.ndarray, flags: np.ndarray, collected: np.ndarray,
                   sensors: np.ndarray, odometry: np.ndarray) -> list[bytes]:
     """SENSE payloads for many robots at once (one numpy record array, sliced)."""
     n = sensors.shape[1]
-    rec = np.zeros(len(robots), sense_dtype(n))
+    rec = np.zeros(len(robots), sense_layout(n).dtype)
     rec["version"] = VERSION
     rec["kind"] = Kind.SENSE
     rec["count"] = n
@@ -182,11 +299,34 @@ def encode_senses(tick: int, robots: np.ndarray, flags: np.ndarray, collected: n
     return [raw[i * size:(i + 1) * size] for i in range(len(robots))]
 
 
-ACT = struct.Struct("<BBHIIIdd")
+# -- ACT -------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Act:
+def encode_act(tick: int, robot: int, flags: int, v_t: float, v_r: float) -> bytes:
+    return _ACT_PACK(VERSION, Kind.ACT, 0, tick, robot, flags, v_t, v_r)
+
+
+def _act_decoder() -> Callable[[bytes], "Act"]:
+    unpack, size = ACT_LAYOUT.struct.unpack, ACT_LAYOUT.size
+    act, new, finite = int(Kind.ACT), tuple.__new__, math.isfinite
+
+    def decode(payload: bytes) -> "Act":
+        if len(payload) == size:
+            version, kind, count, tick, robot, flags, v_t, v_r = unpack(payload)
+            if version == VERSION and kind == act and count == 0:
+                if finite(v_t) and finite(v_r):
+                    return new(Act, (tick, robot, flags, v_t, v_r))
+                raise MalformedMessage("ACT: v_t or v_r is not finite")
+        _header(payload, Kind.ACT, size, 0)
+        raise AssertionError("unreachable: the header check raised")
+
+    return decode
+
+
+_ACT_PACK = ACT_LAYOUT.struct.pack
+
+
+class Act(NamedTuple):
     """robot -> robot/<id>/act: the command (v_t, v_r) for tick `tick`, and the robot's flags."""
 
     tick: int
@@ -196,17 +336,14 @@ class Act:
     v_r: float
 
     def encode(self) -> bytes:
-        return ACT.pack(VERSION, Kind.ACT, 0, self.tick, self.robot, self.flags, self.v_t, self.v_r)
+        return encode_act(self.tick, self.robot, self.flags, self.v_t, self.v_r)
 
-    @staticmethod
-    def decode(payload: bytes) -> "Act":
-        _header(payload, Kind.ACT, ACT.size, count=0)
-        _, _, _, tick, robot, flags, vt, vr = ACT.unpack(payload)
-        return Act(tick, robot, flags, vt, vr)
+    decode = staticmethod(_act_decoder())
+    """What the world runs on every ACT: MalformedMessage for a payload of another length,
+    version, kind or count (count is 0), or with a non-finite v_t or v_r."""
 
 
-GENOME_HEAD = struct.Struct("<IId")  # sender, generation, fitness
-BROADCAST_HEAD = struct.Struct("<BBHIIId")
+# -- BROADCAST -------------------------------------------------------------------------------
 
 
 def genome_bytes(genome: np.ndarray) -> bytes:
@@ -223,16 +360,27 @@ def encode_broadcast_raw(tick: int, sender: int, generation: int, fitness: float
                          genome: bytes) -> bytes:
     """BROADCAST with the genome already encoded (`genome_bytes`: a robot encodes it once per
     generation, not every tick)."""
-    return BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, len(genome) // 8, tick, sender,
-                               generation, fitness) + genome
+    return _BROADCAST_HEAD.pack(VERSION, Kind.BROADCAST, len(genome) // 8, tick, sender,
+                                generation, fitness) + genome
 
 
-def encode_act(tick: int, robot: int, flags: int, v_t: float, v_r: float) -> bytes:
-    return ACT.pack(VERSION, Kind.ACT, 0, tick, robot, flags, v_t, v_r)
+def decode_broadcasts(payloads: list[bytes], genes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Many BROADCASTs of `genes` genes at once (the broker takes a tick's together): (records
+    of the valid ones, with the fields of `broadcast_layout(genes)`; the index of each in
+    `payloads`). A payload of another length, version, kind or count, or with a non-finite
+    fitness or gene, is left out."""
+    layout = broadcast_layout(genes)
+    keep = [i for i, p in enumerate(payloads) if len(p) == layout.size]
+    rec = np.frombuffer(b"".join(payloads[i] for i in keep), layout.dtype)
+    ok = ((rec["version"] == VERSION) & (rec["kind"] == Kind.BROADCAST) & (rec["count"] == genes)
+          & np.isfinite(rec["fitness"]) & np.isfinite(rec["genome"]).all(axis=1))
+    index = np.asarray(keep, dtype=np.int64)
+    if not ok.all():
+        rec, index = rec[ok], index[ok]
+    return rec, index
 
 
-@dataclass(frozen=True)
-class Broadcast:
+class Broadcast(NamedTuple):
     """robot -> robot/<id>/broadcast: genome and current fitness, sent every evaluation tick."""
 
     tick: int
@@ -246,26 +394,21 @@ class Broadcast:
                                 self.genome)
 
     @staticmethod
-    def decode(payload: bytes) -> "Broadcast":
-        count, tick = _header(payload, Kind.BROADCAST)
-        size = HEADER.size + GENOME_HEAD.size + 8 * count
-        if len(payload) != size:
-            raise MalformedMessage(f"BROADCAST: {len(payload)} bytes, expected {size}")
-        sender, generation, fitness = GENOME_HEAD.unpack_from(payload, HEADER.size)
-        genome = np.frombuffer(payload, "<f8", count, HEADER.size + GENOME_HEAD.size).copy()
-        return Broadcast(tick, sender, generation, fitness, genome)
+    def decode(payload: bytes, genes: int | None = None) -> "Broadcast":
+        """One BROADCAST, as `decode_broadcasts` decodes it; with `genes`, one of another
+        length is malformed too."""
+        count, _ = _header(payload, Kind.BROADCAST)
+        genes = count if genes is None else genes
+        rec, _ = decode_broadcasts([payload], genes)
+        if rec.size == 0:
+            _header(payload, Kind.BROADCAST, broadcast_layout(genes).size, genes)
+            raise MalformedMessage("BROADCAST: the fitness or a gene is not finite")
+        r = rec[0]
+        return Broadcast(int(r["tick"]), int(r["sender"]), int(r["generation"]),
+                         float(r["fitness"]), r["genome"].copy())
 
 
-INBOX_HEAD = struct.Struct("<II")  # receiver, genes per genome
-
-
-MAX_GENES = 65535
-
-
-@functools.lru_cache(maxsize=16)
-def inbox_dtype(genes: int) -> np.dtype:
-    return np.dtype([("sender", "<u4"), ("generation", "<u4"), ("fitness", "<f8"),
-                     ("genome", "<f8", (genes,))])
+# -- INBOX -----------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -288,33 +431,33 @@ class Inbox:
                               self.generations, self.fitness, self.genomes)[0]
 
     @staticmethod
-    def senders_of(payload: bytes) -> tuple[int, int, np.ndarray]:
-        """Just (tick, receiver, senders), the length checked (genomes neither copied nor checked)."""
+    def _rows(payload: bytes) -> tuple[int, int, np.ndarray]:
+        """(tick, receiver, the rows as records), the length checked."""
         count, tick = _header(payload, Kind.INBOX)
         if len(payload) < HEADER.size + INBOX_HEAD.size:
             raise MalformedMessage("INBOX: truncated")
-        receiver, g = INBOX_HEAD.unpack_from(payload, HEADER.size)
-        if len(payload) != HEADER.size + INBOX_HEAD.size + count * (16 + 8 * g) or g > MAX_GENES:
-            raise MalformedMessage("INBOX: wrong length")
-        rows = np.frombuffer(payload, inbox_dtype(g), count, HEADER.size + INBOX_HEAD.size)
+        receiver, g = INBOX_HEAD.struct.unpack_from(payload, HEADER.size)
+        if g > MAX_GENES:
+            raise MalformedMessage(f"INBOX: {g} genes, at most {MAX_GENES}")
+        row, start = inbox_row(g), HEADER.size + INBOX_HEAD.size
+        if len(payload) != start + count * row.size:
+            raise MalformedMessage(f"INBOX: {len(payload)} bytes for {count} rows of {g} genes")
+        return tick, receiver, np.frombuffer(payload, row.dtype, count, start)
+
+    @staticmethod
+    def senders_of(payload: bytes) -> tuple[int, int, np.ndarray]:
+        """Just (tick, receiver, senders), the length checked (genomes neither copied nor checked)."""
+        tick, receiver, rows = Inbox._rows(payload)
         return tick, receiver, rows["sender"].astype(np.int64)
 
     @staticmethod
     def decode(payload: bytes) -> "Inbox":
-        count, tick = _header(payload, Kind.INBOX)
-        if len(payload) < HEADER.size + INBOX_HEAD.size:
-            raise MalformedMessage("INBOX: truncated")
-        receiver, g = INBOX_HEAD.unpack_from(payload, HEADER.size)
-        size = HEADER.size + INBOX_HEAD.size + count * (16 + 8 * g)
-        if len(payload) != size or g > MAX_GENES:
-            raise MalformedMessage(f"INBOX: {len(payload)} bytes, expected {size}")
-        dt = inbox_dtype(g)
-        rows = np.frombuffer(payload, dt, count, HEADER.size + INBOX_HEAD.size)
+        tick, receiver, rows = Inbox._rows(payload)
         if not (np.isfinite(rows["fitness"]).all() and np.isfinite(rows["genome"]).all()):
             raise MalformedMessage("INBOX: non-finite fitness or genome")
         return Inbox(tick, receiver, rows["sender"].astype(np.int64),
                      rows["generation"].astype(np.int64), rows["fitness"].copy(),
-                     rows["genome"].reshape(count, g).copy())
+                     rows["genome"].copy())
 
 
 def encode_inboxes(tick: int, receivers: np.ndarray, to: np.ndarray, senders: np.ndarray,
@@ -324,7 +467,7 @@ def encode_inboxes(tick: int, receivers: np.ndarray, to: np.ndarray, senders: np
     are packed once for all of them (the broker sends a tick's inboxes at once)."""
     order = np.argsort(to, kind="stable")
     g = genomes.shape[1]
-    rows = np.zeros(order.size, inbox_dtype(g))
+    rows = np.zeros(order.size, inbox_row(g).dtype)
     rows["sender"] = senders[order]
     rows["generation"] = generations[order]
     rows["fitness"] = fitness[order]
@@ -333,12 +476,12 @@ def encode_inboxes(tick: int, receivers: np.ndarray, to: np.ndarray, senders: np
     by_receiver = to[order]
     first = np.searchsorted(by_receiver, receivers, "left").tolist()
     last = np.searchsorted(by_receiver, receivers, "right").tolist()
-    return [HEADER.pack(VERSION, Kind.INBOX, b - a, tick) + INBOX_HEAD.pack(r, g)
-            + raw[a * size:b * size]
+    head = INBOX_HEAD.struct.pack
+    return [HEADER.pack(VERSION, Kind.INBOX, b - a, tick) + head(r, g) + raw[a * size:b * size]
             for r, a, b in zip(receivers.tolist(), first, last, strict=True)]
 
 
-TELEMETRY = struct.Struct("<BBHIIIIIdIIII")
+# -- TELEMETRY -------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -356,24 +499,27 @@ class Telemetry:
     incarnation: int = 0
 
     def encode(self) -> bytes:
-        return TELEMETRY.pack(VERSION, Kind.TELEMETRY, 0, self.end_tick, self.robot,
-                              self.generation, self.start_tick, self.end_tick, self.fitness,
-                              self.parent, self.heard, self.incarnation, self.chosen_rank)
+        return TELEMETRY_LAYOUT.struct.pack(
+            VERSION, Kind.TELEMETRY, 0, self.end_tick, self.robot, self.generation,
+            self.start_tick, self.end_tick, self.fitness, self.parent, self.heard,
+            self.incarnation, self.chosen_rank)
 
     @staticmethod
     def decode(payload: bytes) -> "Telemetry":
-        _header(payload, Kind.TELEMETRY, TELEMETRY.size, count=0)
-        f = TELEMETRY.unpack(payload)
-        if not np.isfinite(f[8]):
+        _header(payload, Kind.TELEMETRY, TELEMETRY_LAYOUT.size, count=0)
+        (_, _, _, _, robot, generation, start_tick, end_tick, fitness, parent, heard, incarnation,
+         chosen_rank) = TELEMETRY_LAYOUT.struct.unpack(payload)
+        if not math.isfinite(fitness):
             raise MalformedMessage("TELEMETRY: non-finite fitness")
-        return Telemetry(f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[12], f[11])
+        return Telemetry(robot, generation, start_tick, end_tick, fitness, parent, heard,
+                         chosen_rank, incarnation)
 
     def row(self) -> tuple:
         return (self.robot, self.generation, self.start_tick, self.end_tick, self.fitness,
                 self.parent, self.heard, self.chosen_rank)
 
 
-STATE_HEAD = struct.Struct("<II")  # n_food, reserved
+# -- STATE -----------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -390,7 +536,7 @@ class State:
         pad = (-n) % 8
         return b"".join((
             HEADER.pack(VERSION, Kind.STATE, n, self.tick),
-            STATE_HEAD.pack(self.food.shape[0], 0),
+            STATE_HEAD.struct.pack(self.food.shape[0], 0),
             np.asarray(self.flags, "u1").tobytes(), bytes(pad),
             np.ascontiguousarray(self.poses, "<f8").tobytes(),
             np.ascontiguousarray(self.food, "<f8").tobytes()))
@@ -401,7 +547,7 @@ class State:
         n, tick = _header(payload, Kind.STATE)
         if len(payload) < HEADER.size + STATE_HEAD.size:
             raise MalformedMessage("STATE: truncated")
-        n_food, _ = STATE_HEAD.unpack_from(payload, HEADER.size)
+        n_food, _ = STATE_HEAD.struct.unpack_from(payload, HEADER.size)
         off = HEADER.size + STATE_HEAD.size
         size = off + n + (-n) % 8 + 24 * n + 16 * n_food
         if len(payload) != size:
@@ -427,32 +573,7 @@ class State:
         return State(tick, flags, poses, food)
 
 
-ACT_DTYPE = _dtype([("robot", "<u4"), ("flags", "<u4"), ("v_t", "<f8"), ("v_r", "<f8")])
-
-
-@functools.lru_cache(maxsize=16)
-def broadcast_dtype(genes: int) -> np.dtype:
-    return _dtype([("sender", "<u4"), ("generation", "<u4"), ("fitness", "<f8"),
-                   ("genome", "<f8", (genes,))])
-
-
-def decode_many(payloads: list[bytes], dtype: np.dtype, kind: Kind,
-                count: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Decode same-layout payloads at once: (records of the valid ones, index of each valid one
-    in `payloads`). A payload of the wrong length, version, kind or count is left out."""
-    size = dtype.itemsize
-    keep = [i for i, p in enumerate(payloads) if len(p) == size]
-    rec = np.frombuffer(b"".join(payloads[i] for i in keep), dtype)
-    ok = (rec["version"] == VERSION) & (rec["kind"] == kind) & (rec["count"] == count)
-    index = np.asarray(keep, dtype=np.int64)
-    if not ok.all():
-        rec, index = rec[ok], index[ok]
-    return rec, index
-
-
-def peek_tick(payload: bytes) -> int:
-    """The tick of any payload (no validation beyond the length; -1 if too short)."""
-    return HEADER.unpack_from(payload)[3] if len(payload) >= HEADER.size else -1
+# -- END, STATS, PROGRESS --------------------------------------------------------------------
 
 
 def encode_json(kind: Kind, tick: int, body: dict[str, Any]) -> bytes:
@@ -468,4 +589,35 @@ def decode_json(payload: bytes, kind: Kind) -> tuple[int, dict[str, Any]]:
         raise MalformedMessage(f"{kind.name}: bad JSON: {e}") from None
     if not isinstance(body, dict):
         raise MalformedMessage(f"{kind.name}: JSON body is not an object")
+    return tick, body
+
+
+def _count(v: Any) -> bool:
+    return type(v) is int and v >= 0
+
+
+STATS_COUNTS = ("malformed", "foreign", "rejected", "dropped_ticks", "broadcasts", "deliveries",
+                "lost", "missing_broadcasts")
+"""The counters a STATS body may hold, each a non-negative integer; `sent` and `received` are
+tables of such counts by key topic."""
+
+
+def decode_stats(payload: bytes) -> tuple[int, dict[str, Any]]:
+    """A STATS message whose counters are counts (MalformedMessage otherwise)."""
+    tick, body = decode_json(payload, Kind.STATS)
+    if not all(_count(body[k]) for k in STATS_COUNTS if k in body):
+        raise MalformedMessage("STATS: a counter is not a non-negative integer")
+    for k in ("sent", "received"):
+        table = body.get(k, {})
+        if not (isinstance(table, dict) and all(_count(v) for v in table.values())):
+            raise MalformedMessage(f"STATS: {k} is not a table of counts")
+    return tick, body
+
+
+def decode_progress(payload: bytes) -> tuple[int, dict[str, Any]]:
+    """A PROGRESS message whose `tick`, `steps` and `alive` are counts (MalformedMessage
+    otherwise)."""
+    tick, body = decode_json(payload, Kind.PROGRESS)
+    if not all(_count(body.get(k)) for k in ("tick", "steps", "alive")):
+        raise MalformedMessage("PROGRESS: tick, steps or alive is not a count")
     return tick, body

@@ -3,9 +3,11 @@
 import argparse
 import signal
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
+
+from comms.config import CommsConfig
+from comms.runconfig import ConfigError, RunConfig, load_toml, sections_from_dict
 
 
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -20,30 +22,41 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def load(path: Path) -> dict[str, Any]:
-    """The run's config as a dict of sections (already validated by the launcher)."""
-    with open(path, "rb") as f:
-        doc = tomllib.load(f)
-    for section in ("run", "world", "robot", "comms"):
-        doc.setdefault(section, {})
-    return doc
+def load(path: Path, **sections: type) -> dict[str, Any]:
+    """The run file's sections a node reads, validated as the CLI validates them: [run] and
+    [comms] always, plus `sections` (name=dataclass); ConfigError naming the key otherwise."""
+    return sections_from_dict(load_toml(path),
+                              {"run": RunConfig, "comms": CommsConfig, **sections})
 
 
-def join(args: argparse.Namespace, listen: list[str] = (),
-         bounded_output: bool = False) -> tuple[dict[str, Any], Any, Any]:
-    """What every node does first: SIGTERM -> SystemExit, read the config, open the session
-    (a client of the run's router, or the router itself when `listen` is given; bounded_output
-    as in session.open_session). Returns (config dict, protocol.KeyExprs, zenoh session); close the
-    session in `finally`."""
+def join(parser: argparse.ArgumentParser, args: argparse.Namespace, listen: list[str] = (),
+         bounded_output: bool = False, **sections: type) -> tuple[dict[str, Any], Any, Any]:
+    """What every node does first: SIGTERM -> SystemExit, read the config (`load`), open the
+    session (a client of the run's router, or the router itself when `listen` is given;
+    bounded_output as in session.open_session). A bad config value exits 2, an unreachable
+    router (or an endpoint that cannot be listened on) exits 1, each with one line naming it.
+    Returns (config sections, protocol.KeyExprs, zenoh session); close the session in `finally`."""
+    import zenoh
+
     from comms.protocol import KeyExprs
     from comms.session import open_session
 
     exit_on_sigterm()
-    doc = load(args.config)
-    keys = KeyExprs(args.run_id)
-    session = open_session("router" if listen else "client", args.connect, listen,
-                           config_file=args.zenoh_config, bounded_output=bounded_output)
-    return doc, keys, session
+    try:
+        config = load(args.config, **sections)
+        keys = KeyExprs(args.run_id)
+    except ConfigError as e:
+        parser.exit(2, f"{parser.prog}: {e}\n")
+    except ValueError as e:
+        parser.exit(2, f"{parser.prog}: --run-id: {e}\n")
+    try:
+        session = open_session("router" if listen else "client", args.connect, listen,
+                               config_file=args.zenoh_config, bounded_output=bounded_output)
+    except zenoh.ZError:
+        where = ", ".join(listen or args.connect) or f"the endpoints of {args.zenoh_config}"
+        doing = "cannot listen on" if listen else "cannot reach the zenoh router at"
+        parser.exit(1, f"{parser.prog}: {doing} {where}\n")
+    return config, keys, session
 
 
 def exit_on_sigterm() -> None:

@@ -6,8 +6,6 @@ deliveries, step the batch, publish TELEMETRY for finished generations, BROADCAS
 robots, then ACT for every robot, with flags saying what was sent.
 """
 
-import math
-import struct
 import sys
 import time
 from functools import partial
@@ -18,6 +16,7 @@ import zenoh
 
 from comms import auth, random_streams, runfile
 from comms import protocol as P
+from comms.runconfig import RunConfig
 from comms.session import BOUNDED_ROBOTS, Mailbox, is_put, publisher, router_lost
 from robot.config import SMALL_BATCH, RobotConfig
 from robot.medea import RobotBatch
@@ -39,24 +38,22 @@ def parse_ids(text: str) -> list[int]:
 
 
 class RobotNode:
-    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
-                 ids: list[int], incarnation: int = 0, signing: auth.MacKeys | None = None) -> None:
-        run = doc["run"]
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, run: RunConfig,
+                 robot: RobotConfig, mailbox: Mailbox, ids: list[int], incarnation: int = 0,
+                 signing: auth.MacKeys | None = None) -> None:
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.ids = ids
-        n = int(run["robots"])
+        n = run.robots
         if not ids or ids[-1] >= n:
             raise ValueError(f"--ids must be within 0..{n - 1}")
-        self.lockstep = run.get("clock", "lockstep") == "lockstep"
-        seed = int(run["seed"])
+        self.lockstep = run.lockstep
         batch = ScalarRobots if len(ids) < SMALL_BATCH else RobotBatch
-        self.batch = batch(ids, P.n_sensors(run["task"]), run["task"], run["selection"],
-                           RobotConfig(**doc["robot"]),
-                           [random_streams.robot_rng(seed, i, incarnation) for i in ids], n)
+        self.batch = batch(ids, P.n_sensors(run.task), run.task, run.selection, robot,
+                           [random_streams.robot_rng(run.seed, i, incarnation) for i in ids], n)
         self.incarnation = incarnation
         self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
-        self.senses: dict[int, list[tuple | None]] = {}
+        self.senses: dict[int, list[P.Sense | None]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
         self.malformed = self.foreign = 0
         self.sent = {"act": 0, "broadcast": 0, "telemetry": 0}
@@ -68,7 +65,7 @@ class RobotNode:
         self.broadcast_pubs = [publisher(session, keys.broadcast(r)) for r in ids]
         self.telemetry_pubs = [publisher(session, keys.telemetry(r)) for r in ids]
         self.stats_pub = publisher(session, keys.stats("robots", f"{ids[0]}-{ids[-1]}"))
-        self._sense_struct = struct.Struct(f"<BBHIIIII{self.batch.n_sensors + 2}d")
+        self._decode_sense = P.Sense.decoder(self.batch.n_sensors)
         self._missing: dict[int, int] = {}
         self._complete: list[int] = []
         self._genomes: list[tuple[int, bytes]] = [(-1, b"")] * len(ids)
@@ -95,22 +92,18 @@ class RobotNode:
             self.malformed += 1
 
     def _on_sense(self, i: int, payload: bytes) -> None:
-        """Checked and unpacked at once (struct, no numpy: this is the hot path of a process);
-        the batch steps when every hosted robot's SENSE for the tick is in."""
+        """Decoded at once (protocol.Sense.decoder: no numpy, this is the hot path of a
+        process); the batch steps when every hosted robot's SENSE for the tick is in."""
         self.received["sense"] += 1
         try:
-            f = self._sense_struct.unpack(payload)
-        except struct.error:
+            m = self._decode_sense(payload)
+        except P.MalformedMessage:
             self.malformed += 1
             return
-        if f[0] != P.VERSION or f[1] != P.Kind.SENSE or f[2] != self.batch.n_sensors \
-                or not all(map(math.isfinite, f[8:])):
-            self.malformed += 1
-            return
-        if f[4] != self.ids[i]:
+        if m.robot != self.ids[i]:
             self.foreign += 1
             return
-        tick = f[3]
+        tick = m.tick
         if tick <= self.last_tick:
             return
         slots = self.senses.get(tick)
@@ -121,7 +114,7 @@ class RobotNode:
             left = self._missing[tick] = self._missing[tick] - 1
             if left == 0:
                 self._complete.append(tick)
-        slots[i] = f
+        slots[i] = m
         self._step_ready()
 
     def _on_inbox(self, i: int, payload: bytes) -> None:
@@ -149,8 +142,8 @@ class RobotNode:
             if self.lockstep:
                 inbox = self.inboxes.get(t - 1, _NO_INBOX)
                 waiting = False
-                for f in senses:
-                    if f[5] & NEED_INBOX == NEED_INBOX and f[4] not in inbox:
+                for m in senses:
+                    if m.flags & NEED_INBOX == NEED_INBOX and m.robot not in inbox:
                         waiting = True
                         break
                 if waiting:
@@ -184,9 +177,9 @@ class RobotNode:
             np.concatenate([m.fitness for m in inboxes]),
             np.concatenate([m.genomes for m in inboxes]))
 
-    def _step(self, t: int, senses: list[tuple]) -> None:
+    def _step(self, t: int, senses: list[P.Sense]) -> None:
         b = self.batch
-        finished = b.step_rows(t, [f[8:] for f in senses], [f[6] for f in senses])
+        finished = b.step_rows(t, [m.readings for m in senses], [m.collected for m in senses])
         self.last_tick = t
         keys = self._keys
         done = set()
@@ -238,12 +231,13 @@ def main(argv: list[str] | None = None) -> int:
         ids = parse_ids(args.ids)
     except ValueError as e:
         p.error(str(e))
-    doc, keys, session = runfile.join(args, bounded_output=len(ids) <= BOUNDED_ROBOTS)
+    config, keys, session = runfile.join(p, args, bounded_output=len(ids) <= BOUNDED_ROBOTS,
+                                         robot=RobotConfig)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
-            node = RobotNode(session, keys, doc, mailbox, ids, args.incarnation,
-                             auth.MacKeys.load(args.secret_file))
+            node = RobotNode(session, keys, config["run"], config["robot"], mailbox, ids,
+                             args.incarnation, auth.MacKeys.load(args.secret_file))
             mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
                 if not mailbox.lock.wait(0.5) and router_lost(session):
@@ -254,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(0.05)
         return 0
     except ValueError as e:
-        print(f"robot: {e}", file=sys.stderr)
+        print(f"{p.prog}: {e}", file=sys.stderr)
         return 2
     finally:
         session.close()

@@ -8,8 +8,9 @@ from world.node import serve
 
 
 def main(argv: list[str] | None = None) -> int:
-    return serve(argv, make_guests=lambda session, keys, doc, mailbox, signing: [
-        BrokerNode(session, keys, doc, mailbox, signing)])
+    return serve(argv, lambda session, keys, config, mailbox, signing: [
+        BrokerNode(session, keys, config["run"], config["comms"], mailbox, signing)],
+        "python -m swarmevo.host_world", "The world node with the broker node as its guest.")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,14 @@ from pathlib import Path
 from typing import Any
 
 from analysis.live.rrd_writer import open_recording
-from analysis.rundir import GenerationsWriter, SwarmFitness, write_json_atomic, write_text_atomic
+from analysis.rundir import (
+    SUMMARY,
+    GenerationsWriter,
+    SwarmFitness,
+    start_run,
+    write_json_atomic,
+    write_text_atomic,
+)
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation
@@ -33,6 +40,7 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     """Run `config` in this process and write the run directory `out`; returns the summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    start_run(out)
     write_text_atomic(out / "config.toml", config.to_toml())
     start = time.perf_counter()
     sim = Simulation(config)
@@ -41,7 +49,7 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     writer = GenerationsWriter(out / "generations.csv")
     bar = Progress(config.run.steps, "inline", progress)
     steps = config.run.steps
-    rec = open_recording(config.to_dict(), config.to_toml(), sim.world.walls, out) \
+    rec = open_recording(config.run, config.world, config.to_toml(), sim.world.walls, out) \
         if config.run.record else None
     try:
         start = time.perf_counter()
@@ -92,5 +100,5 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
         "rejected": sim.robots.rejected,
         "food_collected": sim.world.collected_total,
     }
-    write_json_atomic(out / "summary.json", summary)
+    write_json_atomic(out / SUMMARY, summary)
     return summary

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.rundir import write_json_atomic, write_text_atomic
+from analysis.rundir import RECORDS, finish_run, read_json, start_run, write_text_atomic
 from comms import auth
 from comms import protocol as P
 from comms.session import free_port, open_session
@@ -127,6 +127,7 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     """Run `config` as separate processes on loopback and collect the run directory."""
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
+    start_run(out)
     write_text_atomic(out / "config.toml", config.to_toml())
     launch = Launch(config, out, zenoh_config=zenoh_config, secrets_dir=Path(
         tempfile.mkdtemp(prefix="swarmevo-keys-")) if config.run.authenticate else None)
@@ -137,12 +138,10 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
 
     def on_progress(sample) -> None:
         try:
-            body = P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1]
+            body = P.decode_progress(sample.payload.to_bytes())[1]
         except P.MalformedMessage:
             return
-        tick, alive = body.get("tick"), body.get("alive")
-        if type(tick) is int and type(alive) is int:  # anything else is garbage
-            latest.update(tick=tick, alive=alive)
+        latest.update(tick=body["tick"], alive=body["alive"])
 
     previous_term = None
     if threading.current_thread() is threading.main_thread():
@@ -180,11 +179,10 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
             signal.signal(signal.SIGTERM, previous_term)
         if launch.secrets_dir is not None:
             shutil.rmtree(launch.secrets_dir, ignore_errors=True)
-        shutil.rmtree(launch.secrets_dir, ignore_errors=True)
-        _finish_summary(launch, failure, time.perf_counter() - start)
-    if failure:
-        raise RunFailed(f"distributed run failed: {failure} (logs in {out / 'logs'})")
-    return _read_summary(out)
+        summary = _finish_summary(launch, failure, time.perf_counter() - start)
+    if not summary["ok"]:
+        raise RunFailed(f"distributed run failed: {summary['failure']} (logs in {out / 'logs'})")
+    return summary
 
 
 def _wait_listening(endpoint: str, world: Child, timeout: float = 60.0) -> None:
@@ -247,11 +245,11 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
         time.sleep(0.1)
 
 
-def _finish_summary(launch: Launch, failure: str | None, wall: float) -> None:
-    """Add the launcher's view to summary.json; a failed run gets failure.json instead, so a
-    run directory with summary.json is always a finished run."""
-    path = launch.out / "summary.json"
-    summary = _read_summary(launch.out) or {"mode": "distributed", "records_complete": False}
+def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[str, Any]:
+    """The recorder's account of the run (records.json) with the launcher's view added, written
+    last as summary.json, or as failure.json if the run failed: this is the one process that
+    writes them, so a run directory with summary.json is always a finished run."""
+    summary = read_json(launch.out / RECORDS) or {"mode": "distributed", "records_complete": False}
     roles: dict[str, int] = {}
     for c in launch.children:
         roles[c.role] = roles.get(c.role, 0) + 1
@@ -264,19 +262,4 @@ def _finish_summary(launch: Launch, failure: str | None, wall: float) -> None:
                              if c.returncode not in (0, None)}
     if failure is None and not summary.get("records_complete"):
         failure = "the records are incomplete"
-    summary["ok"] = failure is None
-    if failure:
-        summary["failure"] = failure
-        write_json_atomic(launch.out / "failure.json", summary)
-        path.unlink(missing_ok=True)
-    else:
-        write_json_atomic(path, summary)
-
-
-def _read_summary(out: Path) -> dict[str, Any]:
-    import json
-
-    try:
-        return json.loads((out / "summary.json").read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return {}
+    return finish_run(launch.out, summary, failure)

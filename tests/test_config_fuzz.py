@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from comms.runconfig import choices
 from swarmevo import cli
 from swarmevo.config import SECTIONS, Config
 
@@ -59,8 +60,9 @@ def bad_value(f: dataclasses.Field, rng: np.random.Generator) -> Any:
     """A value the field must refuse: wrong type, out of range, NaN, or not a choice."""
     t, meta = field_type(f), f.metadata
     options: list[Any] = list(WRONG_TYPES[t])
-    if "choices" in meta:
-        options += ["", "nope", meta["choices"][0].upper() + "x"]
+    names = choices(f)
+    if names is not None:
+        options += ["", "nope", names[0].upper() + "x"]
     if "min" in meta:
         lo, hi = meta["min"], meta["max"]
         if t is int:
@@ -159,3 +161,83 @@ def test_broken_configs_through_the_real_command(tmp_path: Path) -> None:
         assert r.stdout == ""
         check_refusal(r.returncode, r.stderr, what, out)
     assert not (tmp_path / "runs").exists()
+
+
+# A node reads the run file through the same dataclasses: [run] and [comms], and its own sections.
+NODES = {
+    "world": ("world.node", ("run", "comms", "world")),
+    "swarmevo.host_world": ("swarmevo.host_world", ("run", "comms", "world")),
+    "robot": ("robot.node", ("run", "comms", "robot")),
+    "comms.broker_node": ("comms.broker_node", ("run", "comms")),
+    "analysis.live.recorder": ("analysis.live.recorder", ("run", "comms", "world", "robot")),
+}
+
+
+def node_argv(module: str, conf: Path, tmp_path: Path) -> list[str]:
+    """A node's command line, connecting to a port nothing listens on."""
+    from comms.session import free_port
+
+    argv = ["--config", str(conf), "--run-id", "fuzz", "--connect", f"tcp/127.0.0.1:{free_port()}"]
+    return argv + (["--out", str(tmp_path / "out")] if "recorder" in module else [])
+
+
+def broken_for(sections: tuple[str, ...], rng: np.random.Generator) -> tuple[str, str]:
+    """A broken config whose fault is in what the node reads."""
+    while True:
+        text, what = broken_config(rng)
+        if what == "--config" or what.startswith("[") or what.split(".")[0] in sections:
+            return text, what
+
+
+@pytest.mark.parametrize("module", list(NODES))
+def test_a_node_refuses_a_hand_edited_run_file_naming_the_key(
+        module: str, tmp_path: Path, capsys: pytest.CaptureFixture,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib
+
+    import comms.runfile
+
+    monkeypatch.setattr(comms.runfile, "exit_on_sigterm", lambda: None)
+    main = importlib.import_module(NODES[module][0]).main
+    rng = np.random.default_rng(len(module))
+    names = set()
+    for i in range(40):
+        text, what = broken_for(NODES[module][1], rng)
+        conf = tmp_path / f"c{i}.toml"
+        conf.write_text(text)
+        with pytest.raises(SystemExit) as e:
+            main(node_argv(module, conf, tmp_path))
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(lines) == 1, (what, lines)
+        assert lines[0].startswith(f"python -m {module}: ") and what in lines[0], (what, lines)
+        names.add(what.split(".")[0])
+    assert set(NODES[module][1]) <= names
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_node_refuses_a_bad_value_through_the_real_command(tmp_path: Path) -> None:
+    nested = Config().to_dict()
+    nested["run"]["deadline_s"] = 0.0
+    conf = tmp_path / "c.toml"
+    conf.write_text(toml_text(nested))
+    r = subprocess.run([sys.executable, "-m", "robot", *node_argv("robot", conf, tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr == (
+        "python -m robot: run.deadline_s: 0.0 is out of range; allowed: a number from 0.001 "
+        "to 3600.0\n")
+
+
+def test_choices_may_be_named_when_validated() -> None:
+    from comms.runconfig import ConfigError, choices, section_from_dict
+
+    registered = ["a"]
+
+    @dataclasses.dataclass(frozen=True)
+    class Section:
+        pick: str = dataclasses.field(default="a", metadata={"choices": lambda: tuple(registered)})
+
+    assert choices(dataclasses.fields(Section)[0]) == ("a",)
+    with pytest.raises(ConfigError, match="x.pick: 'b' is not allowed; allowed: a$"):
+        section_from_dict("x", Section, {"pick": "b"})
+    registered.append("b")
+    assert section_from_dict("x", Section, {"pick": "b"}) == Section("b")

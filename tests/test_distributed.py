@@ -95,14 +95,18 @@ def test_sigkill_of_a_robot_does_not_stop_the_run(tmp_path):
     assert summary["exit_codes"] == {"robots-3-3": -signal.SIGKILL}
     assert summary["late"] <= 1
     assert summary["generations_complete"] >= 1
+    assert not (out / "records.json").exists()  # the recorder's account, folded into the summary
     assert not processes_mentioning(str(out))
 
 
 def test_ctrl_c_leaves_no_child_alive(tmp_path):
-    proc, out = launch_cli(tmp_path)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # an earlier run's, in a directory reused by --force
+    proc, out = launch_cli(tmp_path, "--force")
     try:
         wait_for(lambda: len(processes_mentioning(str(out))) >= 12, 120, "all processes")
-        wait_for(lambda: rows(out) >= 0, 60, "the recorder")
+        wait_for(lambda: rows(out) >= 1, 120, "the first generations")
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
     finally:

@@ -1,7 +1,9 @@
 """Faults survived by the nodes themselves (no launcher in between): real processes, loopback."""
 
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 
@@ -56,4 +58,28 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
         log.close()
     lines = (tmp_path / "run" / "generations.csv").read_text().splitlines()
     assert lines[0].startswith("robot,") and all(ln.count(",") == len(GENERATION_COLUMNS) - 1 for ln in lines)
+    # the recorder leaves its account for a launcher; the run is not finished: no summary.json
+    records = json.loads((tmp_path / "run" / "records.json").read_text())
+    assert records["records_complete"] is False and records["generation_rows"] == len(lines) - 1
+    assert not (tmp_path / "run" / "summary.json").exists()
 
+
+
+def test_a_node_whose_router_is_unreachable_exits_naming_the_endpoint(tmp_path):
+    conf = tmp_path / "config.toml"
+    conf.write_text(config_from_dict({"run": {"robots": 2}}).to_toml())
+    nowhere = f"tcp/127.0.0.1:{free_port()}"
+    for module, extra in (("robot", ["--ids", "0-1"]), ("comms.broker_node", []),
+                          ("analysis.live.recorder", ["--out", str(tmp_path / "run")])):
+        r = subprocess.run([sys.executable, "-m", module, "--config", str(conf), "--run-id", "x",
+                            "--connect", nowhere, *extra], capture_output=True, text=True,
+                           timeout=120)
+        assert (r.returncode, r.stdout, r.stderr) == (
+            1, "", f"python -m {module}: cannot reach the zenoh router at {nowhere}\n")
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        busy = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        r = subprocess.run([sys.executable, "-m", "world", "--config", str(conf), "--run-id", "x",
+                            "--listen", busy], capture_output=True, text=True, timeout=120)
+    assert (r.returncode, r.stderr) == (1, f"python -m world: cannot listen on {busy}\n")

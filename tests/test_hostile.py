@@ -28,12 +28,6 @@ ROBOTS, STEPS, PER_PROCESS = 6, 2000, 3
 NAN_VALUES = (math.nan, math.inf, -math.inf)
 
 
-
-
-
-
-
-
 def run_endpoint(out: Path) -> tuple[str, str] | None:
     """(router endpoint, run id) from the command line of the run's world process."""
     for pid in processes_mentioning(str(out)):
@@ -41,8 +35,6 @@ def run_endpoint(out: Path) -> tuple[str, str] | None:
         if "--listen" in args and "--run-id" in args:
             return args[args.index("--listen") + 1], args[args.index("--run-id") + 1]
     return None
-
-
 
 
 def with_floats(payload: bytes, offset: int, count: int, rng: np.random.Generator) -> bytes:
@@ -63,7 +55,7 @@ class Garbage:
         """A well-formed payload and where (offset, count) its float64 fields lie."""
         g = self.genes
         if topic == "sense":
-            p = P.Sense(tick, robot, 0, 0, np.zeros(self.s), np.zeros(2)).encode()
+            p = P.Sense(tick, robot, 0, 0, (0.0,) * (self.s + 2)).encode()
             return p, 24, self.s + 2
         if topic == "act":
             return P.encode_act(tick, robot, P.LISTENING, 0.1, 0.2), 16, 2
@@ -150,12 +142,10 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
 
     def on_progress(sample) -> None:
         try:
-            t = P.decode_json(sample.payload.to_bytes(), P.Kind.PROGRESS)[1].get("tick")
+            tick[0] = P.decode_progress(sample.payload.to_bytes())[1]["tick"]
         except P.MalformedMessage:
             return
-        if isinstance(t, int) and not isinstance(t, bool):
-            tick[0] = t
-            advanced.set()
+        advanced.set()
 
     garbage = Garbage(ROBOTS, genes, n_sensors, np.random.default_rng(1234))
     sent = 0

@@ -70,7 +70,7 @@ def test_robots_in_another_network_namespace_join_the_run(tmp_path, guest_host):
     try:
         wait_for(lambda: listening(endpoint), 60, "the world's router")
         procs.append(start([sys.executable, "-m", "analysis.live.recorder", *common, "--connect",
-                            endpoint, "--out", str(out)]))
+                            endpoint, "--out", str(out), "--write-summary"]))
         for ids in ("0-1", "2-3"):
             procs.append(start(["ip", "netns", "exec", guest_host, sys.executable, "-m", "robot",
                                 *common, "--connect", endpoint, "--ids", ids]))

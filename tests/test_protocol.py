@@ -24,10 +24,13 @@ def ceil8(n: int) -> int:
 # -- sample messages -------------------------------------------------------------------------
 
 
+def readings(sensors: np.ndarray, odometry: np.ndarray) -> tuple[float, ...]:
+    return tuple(np.concatenate([sensors, odometry]).tolist())
+
+
 def sample_sense(rng: np.random.Generator, n_sensors: int = S_FORAGING) -> P.Sense:
     return P.Sense(tick=123456, robot=17, flags=P.ALIVE | P.ACT_RECEIVED | P.LISTENING,
-                   collected=3, sensors=rng.random(n_sensors),
-                   odometry=rng.uniform(-1.0, 1.0, 2))
+                   collected=3, readings=readings(rng.random(n_sensors), rng.uniform(-1.0, 1.0, 2)))
 
 
 def sample_act() -> P.Act:
@@ -65,6 +68,7 @@ def binary_payloads(rng: np.random.Generator) -> list[tuple[str, bytes, object]]
     return [
         ("sense-foraging", sample_sense(rng).encode(), P.Sense.decode),
         ("sense-navigation", sample_sense(rng, S_NAVIGATION).encode(), P.Sense.decode),
+        ("sense-robot-node", sample_sense(rng).encode(), P.Sense.decoder(S_FORAGING)),
         ("act", sample_act().encode(), P.Act.decode),
         ("broadcast", sample_broadcast(rng).encode(), P.Broadcast.decode),
         ("inbox", sample_inbox(rng).encode(), P.Inbox.decode),
@@ -114,10 +118,15 @@ def assert_array_exact(a: np.ndarray, b: np.ndarray) -> None:
 def test_sense_round_trip(rng):
     for n in (S_FORAGING, S_NAVIGATION):
         s = sample_sense(rng, n)
-        d = P.Sense.decode(s.encode())
-        assert (d.tick, d.robot, d.flags, d.collected) == (s.tick, s.robot, s.flags, s.collected)
-        assert_array_exact(d.sensors, s.sensors)
-        assert_array_exact(d.odometry, s.odometry)
+        for decode in (P.Sense.decode, P.Sense.decoder(n)):
+            d = decode(s.encode())
+            assert d == s and len(d.sensors) == n and len(d.odometry) == 2
+            assert d.readings == d.sensors + d.odometry
+
+
+def test_the_robot_nodes_sense_decoder_refuses_another_sensor_count(rng):
+    with pytest.raises(P.MalformedMessage, match="104 bytes, expected 168"):
+        P.Sense.decoder(S_FORAGING)(sample_sense(rng, S_NAVIGATION).encode())
 
 
 def test_act_round_trip():
@@ -192,10 +201,9 @@ def test_json_round_trip(kind):
 
 def test_floats_cross_the_wire_exactly():
     special = np.array([0.1, -0.0, 1e-308, 5e-324, np.nextafter(1.0, 2.0), -1.0, 1.0, math.pi])
-    s = P.Sense(1, 0, 0, 0, np.resize(special, S_FORAGING), special[:2])
+    s = P.Sense(1, 0, 0, 0, readings(np.resize(special, S_FORAGING), special[:2]))
     d = P.Sense.decode(s.encode())
-    assert d.sensors.tobytes() == s.sensors.tobytes()
-    assert d.odometry.tobytes() == s.odometry.tobytes()
+    assert np.array(d.readings).tobytes() == np.array(s.readings).tobytes()
 
 
 def test_encode_senses_matches_sense_encode(rng):
@@ -208,8 +216,8 @@ def test_encode_senses_matches_sense_encode(rng):
     batch = P.encode_senses(77, robots, flags, collected, sensors, odometry)
     assert len(batch) == n
     for i in range(n):
-        single = P.Sense(77, int(robots[i]), int(flags[i]), int(collected[i]), sensors[i],
-                         odometry[i]).encode()
+        single = P.Sense(77, int(robots[i]), int(flags[i]), int(collected[i]),
+                         readings(sensors[i], odometry[i])).encode()
         assert batch[i] == single
 
 
@@ -284,6 +292,104 @@ def test_inbox_and_state_inner_sizes_are_checked(rng):
         P.State.decode(state[:8] + struct.pack("<I", 5) + state[12:])
 
 
+def float_fields(rng: np.random.Generator) -> list[tuple[str, bytes, int, int, object]]:
+    """(name, valid payload, offset and number of its float64s that must be finite, decoder)."""
+    g = G_FORAGING
+    return [
+        ("sense", sample_sense(rng).encode(), 24, S_FORAGING + 2, P.Sense.decoder(S_FORAGING)),
+        ("act", sample_act().encode(), 16, 2, P.Act.decode),
+        ("broadcast", sample_broadcast(rng).encode(), 16, 1 + g, P.Broadcast.decode),
+        ("inbox", sample_inbox(rng, 2).encode(), 24, 1 + g, P.Inbox.decode),
+        ("inbox-second-row", sample_inbox(rng, 2).encode(), 24 + 16 + 8 * g, 1 + g,
+         P.Inbox.decode),
+        ("telemetry", sample_telemetry().encode(), 24, 1, P.Telemetry.decode),
+        ("state", sample_state(rng, 5, 4).encode(), 16 + 8, 5 * 3 + 4 * 2, P.State.decode),
+    ]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_float_is_malformed(rng, bad):
+    for name, payload, offset, count, decode in float_fields(rng):
+        decode(payload)
+        for k in range(count):
+            b = bytearray(payload)
+            struct.pack_into("<d", b, offset + 8 * k, bad)
+            with pytest.raises(P.MalformedMessage):
+                decode(bytes(b))
+                pytest.fail(f"{name}: float {k} = {bad} decoded")
+
+
+def reference_broadcast_ok(payload: bytes, genes: int) -> bool:
+    """docs/protocol.md's BROADCAST rules, written out by hand."""
+    if len(payload) != 24 + 8 * genes:
+        return False
+    version, kind, count = struct.unpack_from("<BBH", payload)
+    floats = struct.unpack_from(f"<{1 + genes}d", payload, 16)
+    return (version, kind, count) == (1, 3, genes) and all(map(math.isfinite, floats))
+
+
+def test_broadcasts_decoded_at_once_keep_exactly_the_valid_ones(rng):
+    g = G_FORAGING
+    payloads = []
+    for i in range(300):
+        p = bytearray(P.Broadcast(i, i % 50, i // 50, float(i), rng.normal(0, 1, g)).encode())
+        flaw = i % 6
+        if flaw == 1:
+            p[0] = 2
+        elif flaw == 2:
+            p[1] = P.Kind.ACT
+        elif flaw == 3:
+            struct.pack_into("<H", p, 2, g + 1)
+        elif flaw == 4:
+            struct.pack_into("<d", p, 24 + 8 * int(rng.integers(g)), math.nan)
+        elif flaw == 5:
+            p = p[:-8]
+        payloads.append(bytes(p))
+    payloads += garbage(np.random.default_rng(5), P.Kind.BROADCAST, 100)
+    rec, index = P.decode_broadcasts(payloads, g)
+    want = [i for i, p in enumerate(payloads) if reference_broadcast_ok(p, g)]
+    assert index.tolist() == want and len(want) == 50  # the flawless sixth (garbage is never valid)
+    for r, i in zip(rec, index.tolist(), strict=True):
+        one = P.Broadcast.decode(payloads[i], g)
+        assert (int(r["sender"]), int(r["generation"]), float(r["fitness"])) == \
+            (one.sender, one.generation, one.fitness) == (i % 50, i // 50, float(i))
+        assert r["genome"].tobytes() == one.genome.tobytes()
+    with pytest.raises(P.MalformedMessage, match="count 22, expected 38|bytes"):
+        P.Broadcast.decode(sample_broadcast(rng, G_NAVIGATION).encode(), g)
+
+
+def test_stats_counters_must_be_counts():
+    tick, body = JSON_BODIES[P.Kind.STATS]
+    assert P.decode_stats(P.encode_json(P.Kind.STATS, tick, body)) == (tick, body)
+    for bad in ({"malformed": -1}, {"foreign": 1.5}, {"lost": "3"}, {"rejected": True},
+                {"dropped_ticks": None}, {"sent": [1]}, {"received": {"sense": -2}},
+                {"sent": {"act": 0.5}}):
+        with pytest.raises(P.MalformedMessage):
+            P.decode_stats(P.encode_json(P.Kind.STATS, tick, {**body, **bad}))
+
+
+def test_progress_tick_steps_and_alive_must_be_counts():
+    tick, body = JSON_BODIES[P.Kind.PROGRESS]
+    assert P.decode_progress(P.encode_json(P.Kind.PROGRESS, tick, body)) == (tick, body)
+    for key in ("tick", "steps", "alive"):
+        for bad in (None, "x", -1, 2.5, True, [1]):
+            with pytest.raises(P.MalformedMessage):
+                P.decode_progress(P.encode_json(P.Kind.PROGRESS, tick, {**body, key: bad}))
+
+
+def test_layouts_make_the_same_bytes_as_struct_and_as_dtype():
+    for layout in (P.sense_layout(S_FORAGING), P.ACT_LAYOUT, P.broadcast_layout(G_FORAGING),
+                   P.inbox_row(G_NAVIGATION), P.TELEMETRY_LAYOUT, P.INBOX_HEAD, P.STATE_HEAD):
+        assert layout.struct.size == layout.dtype.itemsize == layout.size
+        assert layout.dtype.names == layout.names
+        values = tuple(range(1, len(layout.struct.unpack(bytes(layout.size))) + 1))
+        rec = np.frombuffer(layout.struct.pack(*values), layout.dtype)[0]
+        flat = [v for name in layout.names for v in np.atleast_1d(rec[name]).tolist()]
+        assert flat == list(values)
+        assert [layout.index(n) for n in layout.names] == \
+            [flat.index(np.atleast_1d(rec[n]).tolist()[0]) for n in layout.names]
+
+
 @pytest.mark.parametrize("body", [b"", b"[1, 2]", b"\"text\"", b"42", b"null", b"{",
                                   b"\xff\xfe", b"{\"a\": 1} trailing"])
 @pytest.mark.parametrize("kind", list(JSON_BODIES))
@@ -296,6 +402,7 @@ def test_json_bad_bodies_are_malformed(kind, body):
 
 DECODERS = {
     "sense": (P.Kind.SENSE, P.Sense.decode),
+    "sense-robot-node": (P.Kind.SENSE, P.Sense.decoder(S_FORAGING)),
     "act": (P.Kind.ACT, P.Act.decode),
     "broadcast": (P.Kind.BROADCAST, P.Broadcast.decode),
     "inbox": (P.Kind.INBOX, P.Inbox.decode),
@@ -403,11 +510,10 @@ def test_sense_layout_as_documented():
     sensors = np.arange(S_FORAGING) / 16.0
     hand = (struct.pack("<BBHIIIII", 1, 1, S_FORAGING, 500, 12, 19, 2, 0)
             + struct.pack(f"<{S_FORAGING}d", *sensors) + struct.pack("<dd", 0.25, -0.5))
-    d = P.Sense.decode(hand)
+    d = P.Sense.decoder(S_FORAGING)(hand)
     assert (d.tick, d.robot, d.flags, d.collected) == (500, 12, 19, 2)
-    assert_array_exact(d.sensors, sensors)
-    assert_array_exact(d.odometry, np.array([0.25, -0.5]))
-    assert P.Sense(500, 12, 19, 2, sensors, np.array([0.25, -0.5])).encode() == hand
+    assert d.sensors == tuple(sensors) and d.odometry == (0.25, -0.5)
+    assert P.Sense(500, 12, 19, 2, readings(sensors, np.array([0.25, -0.5]))).encode() == hand
 
 
 def test_act_layout_as_documented():

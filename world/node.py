@@ -7,8 +7,6 @@ once), then step. Realtime: tick at tick_hz with the latest command held from ea
 Guests (the broker, when hosted here) get every message that is not the world's.
 """
 
-import math
-import struct
 import sys
 import time
 from functools import partial
@@ -19,6 +17,7 @@ import zenoh
 
 from comms import auth, random_streams, runfile
 from comms import protocol as P
+from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, publisher
 from world.config import WorldConfig
 from world.core import World
@@ -38,19 +37,16 @@ class Guest(Protocol):
 
 
 class WorldNode:
-    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
-                 guests: list[Guest] = (), signing: auth.MacKeys | None = None) -> None:
-        run = doc["run"]
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, run: RunConfig,
+                 world: WorldConfig, mailbox: Mailbox, guests: list[Guest] = (),
+                 signing: auth.MacKeys | None = None) -> None:
         self.session, self.keys, self.mailbox = session, keys, mailbox
-        self.n = int(run["robots"])
-        self.steps = int(run["steps"])
-        self.clock = run.get("clock", "lockstep")
-        self.tick_hz = float(run.get("tick_hz", 100.0))
-        self.deadline_s = float(run.get("deadline_s", 2.0))
-        self.start_timeout_s = float(run.get("start_timeout_s", 120.0))
-        self.needs_broker = run.get("broker_in", "world") == "separate"
-        self.world = World(WorldConfig(**doc["world"]), self.n, run["task"] == "foraging",
-                           random_streams.world_rng(int(run["seed"])))
+        self.config = run
+        self.n = run.robots
+        self.steps = run.steps
+        self.needs_broker = run.broker_in == "separate"
+        self.world = World(world, self.n, run.task == "foraging",
+                           random_streams.world_rng(run.seed))
         self.guests = list(guests)
         self.guest_of = {tag: g for g in self.guests for tag in g.tags}
         self.alive = np.zeros(self.n, dtype=bool)
@@ -70,7 +66,8 @@ class WorldNode:
         self._act_tick = [-1] * self.n
         self._act_v = [(0.0, 0.0)] * self.n
         self._act_flags = [0] * self.n
-        self._lockstep = self.clock == "lockstep"
+        self._lockstep = run.lockstep
+        self._decode_act = P.Act.decode
 
         self.sense_pubs = [publisher(session, keys.sense(i)) for i in range(self.n)]
         self.state_pub = publisher(session, keys.state)
@@ -100,20 +97,18 @@ class WorldNode:
             self.guest_of[tag].handle(tag, key, payload, kind)
 
     def _on_act(self, rid: int, payload: bytes) -> None:
-        """A command from robot rid: checked completely here (it is cheap), stored if current."""
+        """A command from robot rid: decoded and checked here (protocol.Act.decode is cheap),
+        stored if current."""
         self.received["act"] += 1
         try:
-            version, kind, count, tick, robot, flags, vt, vr = P.ACT.unpack(payload)
-        except struct.error:
+            act = self._decode_act(payload)
+        except P.MalformedMessage:
             self.malformed += 1
             return
-        if version != P.VERSION or kind != P.Kind.ACT or count != 0 \
-                or not (math.isfinite(vt) and math.isfinite(vr)):
-            self.malformed += 1
-            return
-        if robot != rid:
+        if act.robot != rid:
             self.foreign += 1
             return
+        tick = act.tick
         if tick <= self._act_tick[rid] or (self._lockstep and tick != self.tick):
             return
         if tick == self.tick and self._expected[rid]:
@@ -121,8 +116,8 @@ class WorldNode:
             if self._pending <= 0:
                 self.lock.notify_all()
         self._act_tick[rid] = tick
-        self._act_v[rid] = (vt, vr)
-        self._act_flags[rid] = flags & _ACT_FLAGS
+        self._act_v[rid] = (act.v_t, act.v_r)
+        self._act_flags[rid] = act.flags & _ACT_FLAGS
 
     def _on_forged(self) -> None:
         self.received["act"] += 1
@@ -161,13 +156,13 @@ class WorldNode:
     # -- the run ----------------------------------------------------------------------------
     def wait_for_start(self) -> None:
         need = {"recorder"} | ({"broker"} if self.needs_broker else set())
-        deadline = time.monotonic() + self.start_timeout_s
+        deadline = time.monotonic() + self.config.start_timeout_s
         with self.lock:
             while not (self.alive.all() and need <= self.others):
                 if time.monotonic() > deadline:
                     missing = [str(i) for i in np.flatnonzero(~self.alive)]
                     raise TimeoutError(
-                        f"world: not everyone joined within {self.start_timeout_s} s: robots "
+                        f"world: not everyone joined within {self.config.start_timeout_s} s: robots "
                         f"missing {','.join(missing) or 'none'}; other nodes missing "
                         f"{','.join(sorted(need - self.others)) or 'none'}")
                 self.wait(0.05)
@@ -204,14 +199,14 @@ class WorldNode:
         last_progress = 0.0
         with self.lock:
             flags = self._flags(np.zeros(self.n, dtype=bool))
-        period = 1.0 / self.tick_hz
+        period = 1.0 / self.config.tick_hz
         next_tick_at = time.perf_counter()
         for t in range(self.steps):
             with self.lock:
                 self.tick = t
             self._publish_tick(flags)
             with self.lock:
-                if self.clock == "lockstep":
+                if self._lockstep:
                     received = self._collect_lockstep()
                 else:
                     next_tick_at += period
@@ -231,14 +226,14 @@ class WorldNode:
         self._publish_tick(flags, senses=False)
         self._wait_for_guests()
         return {"ticks": self.steps, "wall_s": wall, "ticks_per_s": self.steps / wall,
-                "clock": self.clock, "late": self.late, "stale": self.stale,
+                "clock": self.config.clock, "late": self.late, "stale": self.stale,
                 "robots_lost": {str(k): v for k, v in sorted(self.lost.items())},
                 "robots_rejoined": {str(k): v for k, v in sorted(self.rejoined.items())},
                 "robots_alive_at_end": int(self.alive.sum()),
                 "food_collected": int(self.world.collected_total)}
 
     def _collect_lockstep(self) -> np.ndarray:
-        deadline = time.perf_counter() + self.deadline_s
+        deadline = time.perf_counter() + self.config.deadline_s
         while self._pending > 0:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
@@ -272,19 +267,21 @@ class WorldNode:
         self.end_pub.put(P.encode_json(P.Kind.END, self.steps, result))
 
 
-def serve(argv: list[str] | None, make_guests=None) -> int:
+def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m world",
+          description: str = "The world node.") -> int:
     """Entry point shared with the launcher's world-plus-broker host."""
-    parser = runfile.node_parser("python -m world", "The world node.")
+    parser = runfile.node_parser(prog, description)
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="act as the run's zenoh router, listening here (e.g. tcp/127.0.0.1:7447)")
     args = parser.parse_args(argv)
-    doc, keys, session = runfile.join(args, args.listen)
+    config, keys, session = runfile.join(parser, args, args.listen, world=WorldConfig)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
             signing = auth.MacKeys.load(args.secret_file)
-            guests = make_guests(session, keys, doc, mailbox, signing) if make_guests else []
-            node = WorldNode(session, keys, doc, mailbox, guests, signing)
+            guests = make_guests(session, keys, config, mailbox, signing) if make_guests else []
+            node = WorldNode(session, keys, config["run"], config["world"], mailbox, guests,
+                             signing)
             mailbox.start(node.dispatch)
         result = node.run()
         for g in guests:

@@ -1,9 +1,11 @@
-"""The recorder node: writes generations.csv and summary.json from telemetry.
+"""The recorder node: writes generations.csv from telemetry, and its account of the run.
 
 Lockstep: the rows of tick t are written, in robot order, once STATE(t + 1) (whose flags say
 which robots finished a generation at t) and all those TELEMETRY messages are in, so the file
-is the same as the inline runner's. Realtime: rows are written as they arrive. summary.json is
-written last, after the world's END and the other nodes' STATS (or a timeout), atomically.
+is the same as the inline runner's. Realtime: rows are written as they arrive. After the world's
+END and the other nodes' STATS (or a timeout) it writes its account of the run, atomically, to
+records.json, which the launcher completes into summary.json (the one process that writes it:
+a run is finished exactly when summary.json exists); without a launcher, --write-summary.
 A rerun recording, when enabled, is fed from the same messages (see analysis/live/rrd_writer.py).
 """
 
@@ -18,29 +20,33 @@ import zenoh
 
 from analysis.rundir import (
     GENERATION_COLUMNS,
+    RECORDS,
     GenerationsWriter,
     SwarmFitness,
+    finish_run,
     write_json_atomic,
 )
 from comms import auth, runfile
 from comms import protocol as P
+from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, router_lost
+from robot.config import RobotConfig
+from world.config import WorldConfig
 
 STATS_WAIT_S = 5.0
 _NONE = np.zeros(0, dtype=np.int64)
 
 
 class RecorderNode:
-    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, doc: dict, mailbox: Mailbox,
+    def __init__(self, session: zenoh.Session, keys: P.KeyExprs, run: RunConfig, mailbox: Mailbox,
                  out: Path, observer: Any = None, signing: auth.MacKeys | None = None) -> None:
-        run = doc["run"]
         self.keys, self.out = keys, Path(out)
-        self.n = int(run["robots"])
-        self.steps = int(run["steps"])
-        self.lockstep = run.get("clock", "lockstep") == "lockstep"
+        self.n = run.robots
+        self.steps = run.steps
+        self.lockstep = run.lockstep
         self.observer = observer
-        self.foraging = run["task"] == "foraging"
-        self.incarnations = bool(run.get("restart_robots", False))
+        self.foraging = run.task == "foraging"
+        self.incarnations = run.restart_robots
         columns = GENERATION_COLUMNS + (("incarnation",) if self.incarnations else ())
         self.writer = GenerationsWriter(self.out / "generations.csv", columns)
         self.swarm = SwarmFitness(self.n)
@@ -96,7 +102,7 @@ class RecorderNode:
             elif tag == "end":
                 self.end = P.decode_json(payload, P.Kind.END)[1]
             elif tag == "stats":
-                body = _checked_stats(P.decode_json(payload, P.Kind.STATS)[1])
+                body = P.decode_stats(payload)[1]
                 self.stats[key.rsplit("/stats/", 1)[-1]] = body
             elif tag == "alive-robots":
                 name = key.rsplit("/", 1)[-1]
@@ -221,43 +227,27 @@ class RecorderNode:
             self.observer.close()
 
 
-STATS_COUNTS = ("malformed", "foreign", "rejected", "broadcasts", "deliveries", "lost",
-                "missing_broadcasts")
-
-
-def _checked_stats(body: dict) -> dict:
-    """A STATS body whose counters are integers (MalformedMessage otherwise)."""
-    def count(v: Any) -> bool:
-        return type(v) is int and v >= 0
-
-    if not all(count(body[k]) for k in STATS_COUNTS if k in body):
-        raise P.MalformedMessage("STATS: a counter is not a non-negative integer")
-    for k in ("sent", "received"):
-        table = body.get(k, {})
-        if not (isinstance(table, dict) and all(count(v) for v in table.values())):
-            raise P.MalformedMessage(f"STATS: {k} is not a table of counts")
-    return body
-
-
 def main(argv: list[str] | None = None) -> int:
     p = runfile.node_parser("python -m analysis.live.recorder", "The recorder node.")
     p.add_argument("--out", type=Path, required=True, help="the run directory")
+    p.add_argument("--write-summary", action="store_true",
+                   help="for a run without the launcher: write its summary.json (failure.json "
+                        f"if the records are incomplete) yourself, instead of {RECORDS}")
     args: argparse.Namespace = p.parse_args(argv)
+    config, keys, session = runfile.join(p, args, world=WorldConfig, robot=RobotConfig)
     args.out.mkdir(parents=True, exist_ok=True)
-    doc, keys, session = runfile.join(args)
     start = time.perf_counter()
     node = None
     try:
         mailbox = Mailbox()
         observer = None
-        if doc["run"].get("record", True):
+        run, world = config["run"], config["world"]
+        if run.record:
             from analysis.live.rrd_writer import open_recording
             from world.arena import walls
-            from world.config import WorldConfig
 
-            observer = open_recording(doc, args.config.read_text(),
-                                      walls(WorldConfig(**doc["world"])), args.out)
-        node = RecorderNode(session, keys, doc, mailbox, args.out, observer,
+            observer = open_recording(run, world, args.config.read_text(), walls(world), args.out)
+        node = RecorderNode(session, keys, run, mailbox, args.out, observer,
                             auth.MacKeys.load(args.secret_file))
         token = session.liveliness().declare_token(keys.alive("recorder"))
         stop_at: float | None = None
@@ -278,7 +268,10 @@ def main(argv: list[str] | None = None) -> int:
                 break
         summary = node.summary(time.perf_counter() - start)
         node.close()
-        write_json_atomic(args.out / "summary.json", summary)
+        if args.write_summary:
+            finish_run(args.out, summary, None if node.complete else "the records are incomplete")
+        else:
+            write_json_atomic(args.out / RECORDS, summary)
         token.undeclare()
         return 0 if node.complete else 1
     finally:

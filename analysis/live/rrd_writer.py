@@ -482,13 +482,10 @@ class _Arrows:
 RECORDING_FILE = "recording.rrd"
 
 
-def open_recording(doc: dict, config_toml: str, walls, out: Path) -> Recording:
-    """A Recording of the run described by the TOML-shaped dict `doc` into out/recording.rrd."""
-    run, world = doc["run"], doc["world"]
+def open_recording(run, world, config_toml: str, walls, out: Path) -> Recording:
+    """A Recording of the run with these run and world config sections (comms.runconfig.RunConfig,
+    world.config.WorldConfig) into out/recording.rrd."""
     return Recording(Path(out) / RECORDING_FILE, config_toml=config_toml, walls=walls,
-                     robot_radius=world.get("robot_radius", 8.0),
-                     food_radius=world.get("food_radius", 4.0), n_robots=int(run["robots"]),
-                     every=int(run.get("record_every", 25)),
-                     record_rays=bool(run.get("record_rays", False)),
-                     sensor_range=world.get("sensor_range", 64.0),
-                     live=bool(run.get("record_live", False)))
+                     robot_radius=world.robot_radius, food_radius=world.food_radius,
+                     n_robots=run.robots, every=run.record_every, record_rays=run.record_rays,
+                     sensor_range=world.sensor_range, live=run.record_live)
