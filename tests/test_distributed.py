@@ -59,7 +59,10 @@ def test_separate_broker_and_realtime_clock(tmp_path):
                          tmp_path / "rt")
     assert rt["ok"] and rt["clock"] == "realtime" and rt["ticks"] == 300
     assert 0 < rt["ticks_per_s"] <= 110
-    assert rt["stale"] >= 0 and rt["broadcasts"] > 0
+    # stale counts the (robot, tick) pairs stepped on an older command; the others were
+    # stepped on that tick's own ACT, so there were no more of them than ACTs received
+    fresh = 10 * 300 - rt["stale"]
+    assert 0 < fresh <= rt["messages"]["act"]["received"] and rt["broadcasts"] > 0
 
 
 def launch_cli(tmp_path, *args, cfg=None):

@@ -29,6 +29,7 @@ from swarmevo.experiment import (
     shard,
     sweep,
 )
+from tests.helpers import wait_for
 
 FULL_GRID = grid(("navigation", "foraging"), ("best", "rank", "tournament", "random"), {}, 30)
 LOG = "SWARMEVO_TEST_RUN_LOG"
@@ -216,10 +217,8 @@ def _run_sweep_then_interrupt(tmp_path: Path, script: str) -> tuple[subprocess.P
                                           str(Path(__file__).parents[1])])}
     proc = subprocess.Popen([sys.executable, "-c", script], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    while (len(_calls(tmp_path / "calls.log")) < 2 and proc.poll() is None
-           and time.monotonic() < deadline):
-        time.sleep(0.1)
+    wait_for(lambda: len(_calls(tmp_path / "calls.log")) >= 2 or proc.poll() is not None, 60,
+             "two runs to start")
     proc.send_signal(signal.SIGINT)  # to the sweep's process only, as `kill -INT` would
     out, err = proc.communicate(timeout=60)
     return proc, out + err

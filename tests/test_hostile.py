@@ -196,7 +196,13 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] and summary["ticks"] == STEPS and summary["records_complete"]
     assert summary["exit_codes"] == {}
-    assert summary["malformed"] > 1000 and summary["foreign"] >= 0
+    assert summary["malformed"] > 1000
+    # Every message of ours on a signed key (ACT, BROADCAST, TELEMETRY, STATE) is unsigned: each
+    # one received is refused as foreign, and nothing else is (STATE has two receivers).
+    m = summary["messages"]
+    forged = sum(m[k]["received"] - m[k]["sent"] for k in ("act", "broadcast", "telemetry")) \
+        + m["state"]["received"] - 2 * m["state"]["sent"]
+    assert summary["foreign"] == forged > 1000
     assert summary["generations_complete"] >= 5
     for log in (out / "logs").iterdir():
         text = log.read_text(errors="replace")

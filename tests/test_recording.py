@@ -8,7 +8,6 @@ import socket
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ import pytest
 from analysis.live import rrd_writer as R
 from analysis.offline import rrd_reader as rrd
 from swarmevo import view
+from tests.helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 RERUN = Path(sys.executable).parent / "rerun"
@@ -275,7 +275,9 @@ def test_a_killed_recording_keeps_what_was_flushed(tmp_path: Path, data) -> None
     child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline().strip() == "flushed"
-        time.sleep(0.3)  # let it write some more chunks, then kill it mid-stream
+        flushed = path.stat().st_size
+        # let it write some more chunks, then kill it mid-stream
+        wait_for(lambda: path.stat().st_size > flushed, 30, "chunks written after the flush")
     finally:
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
@@ -300,18 +302,18 @@ def test_live_streams_to_a_running_viewer_as_well_as_the_file(tmp_path: Path, da
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         url = f"rerun+http://127.0.0.1:{port}/proxy"
-        deadline = time.monotonic() + 30
-        while not R.viewer_reachable(url) and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_for(lambda: R.viewer_reachable(url), 30, "the viewer stand-in")
         path = tmp_path / "recording.rrd"
         record(path, data, live=True, live_url=url)
-        deadline, ticks = time.monotonic() + 30, []
-        while time.monotonic() < deadline and len(ticks) < len(recorded_ticks()):
-            time.sleep(0.2)
-            try:  # the server is still writing the file
+
+        def received_ticks() -> list[int] | None:
+            try:  # the server may still be writing the file
                 ticks = rrd.read(received).robot_positions()[0].tolist()
             except Exception:
-                pass
+                return None
+            return ticks if len(ticks) >= len(recorded_ticks()) else None
+
+        ticks = wait_for(received_ticks, 30, "the viewer stand-in to save every recorded tick")
     finally:
         os.killpg(server.pid, signal.SIGKILL)  # the wrapper script and the rerun binary it started
         server.wait(timeout=30)

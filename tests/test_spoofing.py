@@ -5,7 +5,6 @@ are rejected and counted, and the run's records stay exactly those of the inline
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
 
@@ -13,6 +12,7 @@ from comms import protocol as P
 from comms.session import open_session, publisher
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
+from tests.helpers import listening, wait_for
 
 
 def test_forged_robot_messages_are_rejected(tmp_path):
@@ -27,21 +27,16 @@ def test_forged_robot_messages_are_rejected(tmp_path):
                              "--out", str(out), "--quiet"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     commands = out / "logs" / "commands.txt"
-    end = time.monotonic() + 60
-    while time.monotonic() < end and not (commands.exists() and commands.read_text().count("\n")):
-        time.sleep(0.05)
-    first = commands.read_text().split()
-    run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
-    keys = P.KeyExprs(run_id)
     forged = {"state": 0}
     session = None
-    end = time.monotonic() + 60
-    while session is None and time.monotonic() < end:
-        try:
-            session = open_session("client", [endpoint])
-        except Exception:  # the world's router is not listening yet
-            time.sleep(0.1)
     try:
+        wait_for(lambda: commands.exists() and commands.read_text().count("\n"), 60,
+                 "the world's command line")
+        first = commands.read_text().split()
+        run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
+        keys = P.KeyExprs(run_id)
+        wait_for(lambda: listening(endpoint), 60, "the world's router")
+        session = open_session("client", [endpoint])
         acts = [publisher(session, keys.act(i)) for i in range(6)]
         casts = [publisher(session, keys.broadcast(i)) for i in range(6)]
         tele = [publisher(session, keys.telemetry(i)) for i in range(6)]

@@ -33,11 +33,6 @@ def reference_readings(positions, angles, food, walls, r, rf, rng_, with_food, n
     return out
 
 
-def run_kernel(world: World):
-    world._sense()
-    return world.sensors.copy()
-
-
 @pytest.mark.parametrize("crowded", [False, True])
 @pytest.mark.parametrize("through_walls", [True, False])
 def test_sensor_kernel_matches_brute_force(crowded, through_walls, rng):
@@ -47,7 +42,7 @@ def test_sensor_kernel_matches_brute_force(crowded, through_walls, rng):
     world = World(cfg, n, True, np.random.default_rng(3 if crowded else 4))
     for _ in range(50):
         world.step(rng.uniform(-1, 1, (n, 2)))
-    got = run_kernel(world)
+    got = world.sensors
     want = reference_readings(world.positions, world.angles, world.food, world.walls,
                               cfg.robot_radius, cfg.food_radius, cfg.sensor_range, True,
                               food_through_walls=through_walls)
@@ -61,10 +56,9 @@ def test_food_behind_a_wall_is_seen_only_through_walls():
         cfg = WorldConfig(interior_walls=False, food=1, food_rays_through_walls=through)
         world = World(cfg, 1, True, np.random.default_rng(0))
         # facing the right wall from 30 away; the food item 20 beyond it (outside the arena)
-        world.positions[0] = (cfg.width - 30.0, 400.0)
-        world.angles[0] = 0.0
         world.food[0] = (cfg.width + 20.0, 400.0)
-        seen.append(run_kernel(world)[0, 8])
+        world.place(0, (cfg.width - 30.0, 400.0), 0.0)
+        seen.append(world.sensors[0, 8])
     assert seen[0] < 1.0 and seen[1] == 1.0
 
 
@@ -72,30 +66,28 @@ def test_ray_against_wall_reads_exact_activation():
     cfg = WorldConfig(interior_walls=False)
     world = World(cfg, 1, False, np.random.default_rng(0))
     # centre 40 from the right wall, facing it: rim-to-wall 32 of range 64 -> 0.5
-    world.positions[0] = (cfg.width - 40.0, 400.0)
-    world.angles[0] = 0.0
-    got = run_kernel(world)
+    world.place(0, (cfg.width - 40.0, 400.0), 0.0)
+    got = world.sensors.copy()
     assert got[0, 0] == 0.5
     # the rays at +-45 degrees meet the same wall at 40 sqrt(2) from the centre
     assert got[0, 1] == pytest.approx((40 * math.sqrt(2) - 8) / 64, abs=1e-12)
     assert got[0, 7] == pytest.approx(got[0, 1], abs=1e-12)
     assert np.all(got[0, 2:7] == 1.0)
     # facing away: the ray behind (k = 4) sees it
-    world.angles[0] = math.pi
-    assert run_kernel(world)[0, 4] == pytest.approx(0.5, abs=1e-12)
+    world.place(0, (cfg.width - 40.0, 400.0), math.pi)
+    assert world.sensors[0, 4] == pytest.approx(0.5, abs=1e-12)
     # touching the wall reads 0
-    world.positions[0] = (cfg.width - 8.0, 400.0)
-    world.angles[0] = 0.0
-    assert run_kernel(world)[0, 0] == 0.0
+    world.place(0, (cfg.width - 8.0, 400.0), 0.0)
+    assert world.sensors[0, 0] == 0.0
 
 
 def test_ray_against_robot_and_food_exact():
     cfg = WorldConfig(interior_walls=False, food=1)
     world = World(cfg, 2, True, np.random.default_rng(0))
-    world.positions[:] = [(300.0, 400.0), (340.0, 400.0)]
-    world.angles[:] = [0.0, math.pi / 2]
     world.food[0] = (300.0, 440.0)
-    got = run_kernel(world)
+    world.place(0, (300.0, 400.0), 0.0)
+    world.place(1, (340.0, 400.0), math.pi / 2)
+    got = world.sensors
     assert got[0, 0] == (40 - 8 - 8) / 64  # robot ahead: centre distance 40, both radii
     assert got[0, 8 + 2] == (40 - 4 - 8) / 64  # food at +90 degrees (ray k = 2)
     assert got[0, 8 + 0] == 1.0
@@ -123,17 +115,11 @@ def test_a_robot_commanding_zero_stays_put():
 def test_odometry_is_achieved_normalised_speed():
     cfg = WorldConfig(interior_walls=False)
     world = World(cfg, 1, False, np.random.default_rng(0))
-    world.bodies[0].position = (700.0, 400.0)
-    world.bodies[0].angle = 0.0
-    world.positions[0] = (700.0, 400.0)
-    world.angles[0] = 0.0
+    world.place(0, (700.0, 400.0), 0.0)
     world.step(np.array([[0.5, 0.25]]))
     np.testing.assert_allclose(world.odometry[0], [0.5, 0.25], atol=1e-9)
     # driving into a wall achieves nothing
-    world.bodies[0].position = (cfg.width - 8.0, 400.0)
-    world.bodies[0].angle = 0.0
-    world.positions[0] = (cfg.width - 8.0, 400.0)
-    world.angles[0] = 0.0
+    world.place(0, (cfg.width - 8.0, 400.0), 0.0)
     for _ in range(5):
         world.step(np.array([[1.0, 0.0]]))
     assert abs(world.odometry[0, 0]) < 0.05
@@ -144,8 +130,8 @@ def test_food_is_collected_once_and_respawned():
     world = World(cfg, 2, True, np.random.default_rng(5))
     assert world.food.shape == (150, 2)
     target = world.food[7].copy()
-    for b, p in zip(world.bodies, [target + (1.0, 0.0), target - (1.0, 0.0)], strict=True):
-        b.position = tuple(p)
+    world.place(0, target + (1.0, 0.0), 0.0)
+    world.place(1, target - (1.0, 0.0), 0.0)
     world.step(np.zeros((2, 2)))
     assert world.collected[0] >= 1
     assert world.collected_total == world.collected.sum()

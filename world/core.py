@@ -120,6 +120,16 @@ class World:
             guard.elasticity = 0.0
             space.add(guard)
 
+    def place(self, robot: int, position: tuple[float, float], angle: float) -> None:
+        """Put a robot at `position` facing `angle` (radians): its body and the pose arrays
+        together, then the readings taken again, so the state stays that of one tick."""
+        body = self.bodies[robot]
+        body.position = (float(position[0]), float(position[1]))
+        body.angle = float(angle)
+        self.positions[robot] = body.position
+        self.angles[robot] = body.angle
+        self._sense()
+
     def step(self, actions: np.ndarray) -> None:
         """Apply (N, 2) commands for one tick, collide, collect and respawn food, then sense."""
         sensors.command_velocities(actions, self.angles, self.config.max_speed, self.max_turn,
