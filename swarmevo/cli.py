@@ -5,7 +5,7 @@ import sys
 import time
 from pathlib import Path
 
-from swarmevo.config import ConfigError, resolve
+from swarmevo.config import ConfigError, RunConfig, resolve
 
 USAGE = """usage: swarmevo {run,experiment,analyze,view} ...
 
@@ -33,7 +33,7 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--no-record", action="store_true", help="no rerun recording (run.record)")
     p.add_argument("--record-every", type=int, metavar="N",
-                   help="record one tick in N (run.record_every, default 25)")
+                   help=f"record one tick in N (run.record_every, default {RunConfig.record_every})")
     p.add_argument("--record-rays", action="store_true", help="also record sensor rays")
     p.add_argument("--record-live", action="store_true",
                    help="also stream to a rerun viewer that is already running")
