@@ -28,7 +28,7 @@ def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
 
 @pytest.mark.parametrize("robots, per_process, loss", [
     (10, 1, 0.0), (10, 5, 0.3), (10, 1, 0.3), (10, 5, 0.0),
-    (16, 16, 0.3),  # robot.config.SMALL_BATCH: the compiled RobotBatch, not ScalarRobots
+    (16, 16, 0.3),  # more than robot.config.SMALL_PROCESS: the compiled batch in a robot node
 ])
 def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, robots, per_process, loss):
     cfg = small(loss=loss, per_process=per_process, robots=robots)
@@ -59,7 +59,10 @@ def test_separate_broker_and_realtime_clock(tmp_path):
                          tmp_path / "rt")
     assert rt["ok"] and rt["clock"] == "realtime" and rt["ticks"] == 300
     assert 0 < rt["ticks_per_s"] <= 110
-    assert rt["stale"] >= 0 and rt["broadcasts"] > 0
+    # stale counts the (robot, tick) pairs stepped on an older command; the others were
+    # stepped on that tick's own ACT, so there were no more of them than ACTs received
+    fresh = 10 * 300 - rt["stale"]
+    assert 0 < fresh <= rt["messages"]["act"]["received"] and rt["broadcasts"] > 0
 
 
 def launch_cli(tmp_path, *args, cfg=None):
@@ -95,14 +98,18 @@ def test_sigkill_of_a_robot_does_not_stop_the_run(tmp_path):
     assert summary["exit_codes"] == {"robots-3-3": -signal.SIGKILL}
     assert summary["late"] <= 1
     assert summary["generations_complete"] >= 1
+    assert not (out / "records.json").exists()  # the recorder's account, folded into the summary
     assert not processes_mentioning(str(out))
 
 
 def test_ctrl_c_leaves_no_child_alive(tmp_path):
-    proc, out = launch_cli(tmp_path)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # an earlier run's, in a directory reused by --force
+    proc, out = launch_cli(tmp_path, "--force")
     try:
         wait_for(lambda: len(processes_mentioning(str(out))) >= 12, 120, "all processes")
-        wait_for(lambda: rows(out) >= 0, 60, "the recorder")
+        wait_for(lambda: rows(out) >= 1, 120, "the first generations")
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
     finally:
