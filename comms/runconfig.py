@@ -9,6 +9,7 @@ import swarmevo, reads the run file with comms/runfile.py through the same funct
 """
 
 import dataclasses
+import importlib
 import tomllib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -21,9 +22,6 @@ MODES = ("inline", "distributed")
 CLOCKS = ("lockstep", "realtime")
 BROKER_HOSTS = ("world", "separate")
 ROUTER_HOSTS = ("world", "launcher")
-# Until the selection registry is wired in (issue 13), the names every node checks run.selection
-# against; robot.selection.SELECTIONS is the definition they name.
-SELECTIONS = ("best", "rank", "tournament", "random")
 SECTION_NAMES = ("run", "world", "robot", "comms")
 """The sections of a run file, in the order they are written."""
 
@@ -35,11 +33,16 @@ class ConfigError(ValueError):
 @dataclass(frozen=True)
 class RunConfig:
     """What to run: mode, task, selection method, swarm size, length and seed; and, for the
-    distributed mode, the clock, the lockstep deadline, robots per process and the broker's host."""
+    distributed mode, the clock, the lockstep deadline, robots per process and the broker's host.
+
+    `selection` names a method of robot.selection's registry, which comms cannot see: the CLI
+    (swarmevo/config.py) and the robot node check it. `plugins` names modules (comma-separated)
+    that every process of the run imports before it checks the rest of the run file, so that the
+    selection methods and tasks they register are known everywhere."""
 
     mode: str = field(default="distributed", metadata={"choices": MODES})
     task: str = field(default="foraging", metadata={"choices": lambda: tuple(tasks.TASKS)})
-    selection: str = field(default="best", metadata={"choices": SELECTIONS})
+    selection: str = "best"  # a name in robot.selection's registry: checked where it is known
     robots: int = field(default=50, metadata={"min": 1, "max": 65_535})
     steps: int = field(default=6000, metadata={"min": 1, "max": 2**32 - 2})
     seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1})
@@ -56,13 +59,22 @@ class RunConfig:
     record_every: int = field(default=25, metadata={"min": 1, "max": 10**9})
     record_rays: bool = False
     record_live: bool = False
+    plugins: str = ""  # modules every process imports first (import_plugins)
 
     @property
     def lockstep(self) -> bool:
         return self.clock == "lockstep"
 
 
+NEUTRAL_KEYS = ("run.mode", "run.robots_per_process", "run.broker_in", "run.router_in",
+                "run.start_timeout_s", "run.authenticate", "run.record", "run.record_every",
+                "run.record_rays", "run.record_live")
+"""Keys that never change a run's records (generations.csv, F_s): lockstep distributed runs give
+inline's records whatever their process layout; the recording options write only the .rrd.
+Runs that differ only in these are the same run (sweeps reuse them, analysis groups them)."""
+
 T = TypeVar("T")
+_PLUGINS = next(f for f in dataclasses.fields(RunConfig) if f.name == "plugins")
 
 
 def choices(f: dataclasses.Field) -> tuple[str, ...] | None:
@@ -119,9 +131,22 @@ def section_from_dict(section: str, cls: Callable[..., T], values: dict[str, Any
         raise ConfigError(str(e)) from None
 
 
+def import_plugins(text: str) -> None:
+    """Import the modules named (comma-separated) in run.plugins; ConfigError if one fails."""
+    for name in (n.strip() for n in text.split(",")):
+        if not name:
+            continue
+        try:
+            importlib.import_module(name)
+        except Exception as e:  # any failure of the user's module is a bad config value
+            raise ConfigError(f"run.plugins: cannot import {name!r} ({type(e).__name__}: {e}); "
+                              "allowed: comma-separated names of importable modules") from None
+
+
 def sections_from_dict(nested: dict[str, Any], sections: dict[str, type]) -> dict[str, Any]:
     """The validated sections named in `sections`, from a TOML-shaped dict. Every table must be
-    one of SECTION_NAMES; those not in `sections` (another component's) are left unread."""
+    one of SECTION_NAMES; those not in `sections` (another component's) are left unread. The
+    run's plugins are imported first."""
     if not isinstance(nested, dict):
         raise ConfigError("config: expected a table of sections")
     for section, values in nested.items():
@@ -129,6 +154,8 @@ def sections_from_dict(nested: dict[str, Any], sections: dict[str, type]) -> dic
             raise ConfigError(f"unknown section [{section}]; allowed: {', '.join(SECTION_NAMES)}")
         if not isinstance(values, dict):
             raise ConfigError(f"[{section}]: expected a table of keys, got {values!r}")
+    plugins = nested.get("run", {}).get("plugins", "")
+    import_plugins(check("run", _PLUGINS, plugins))
     return {name: section_from_dict(name, cls, nested.get(name, {}))
             for name, cls in sections.items()}
 

@@ -124,7 +124,7 @@ class RobotBatch:
         self.config = config
         self.rngs = list(rngs)
         self.task = tasks.task(task)
-        self.select = selection(selection_name, config.tournament_k)
+        self.select = selection(selection_name, config)
         self.forward_only = config.navigation_reward == "forward"
         self.n_sensors = self.task.n_sensors
         self.n_genes = self.task.genome_size

@@ -5,7 +5,9 @@ import sys
 import time
 from pathlib import Path
 
-from swarmevo.config import ConfigError, RunConfig, resolve
+from comms import tasks
+from robot import selection
+from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, ConfigError, RunConfig, resolve
 
 USAGE = """usage: swarmevo {run,experiment,analyze,view} ...
 
@@ -18,9 +20,14 @@ USAGE = """usage: swarmevo {run,experiment,analyze,view} ...
 
 def run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="swarmevo run", description="One run of the swarm.")
-    p.add_argument("--mode", choices=("inline", "distributed"))
-    p.add_argument("--task", choices=("navigation", "foraging"))
-    p.add_argument("--selection", choices=("best", "rank", "tournament", "random"))
+    p.add_argument("--mode", choices=MODES)
+    p.add_argument("--task", metavar="NAME", help=f"run.task: {', '.join(tasks.TASKS)}, or one a "
+                   "plugin registers")
+    p.add_argument("--selection", metavar="NAME", help=f"run.selection: {', '.join(selection.names())}"
+                   ", or one a plugin registers")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE in every process of the run first, e.g. your own selection "
+                        "method or task (run.plugins; repeatable)")
     p.add_argument("--robots", type=int, metavar="N")
     p.add_argument("--steps", type=int, metavar="N")
     p.add_argument("--seed", type=int, metavar="N")
@@ -37,11 +44,11 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--record-rays", action="store_true", help="also record sensor rays")
     p.add_argument("--record-live", action="store_true",
                    help="also stream to a rerun viewer that is already running")
-    p.add_argument("--clock", choices=("lockstep", "realtime"))
+    p.add_argument("--clock", choices=CLOCKS)
     p.add_argument("--tick-hz", type=float, metavar="H", help="realtime clock rate")
     p.add_argument("--deadline-s", type=float, metavar="S", help="lockstep deadline per tick")
     p.add_argument("--robots-per-process", type=int, metavar="K")
-    p.add_argument("--broker-in", choices=("world", "separate"))
+    p.add_argument("--broker-in", choices=BROKER_HOSTS)
     p.add_argument("--restart-robots", action="store_true",
                    help="start a robot process again when it dies (a new incarnation)")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE.json5",
@@ -65,6 +72,8 @@ def cmd_run(argv: list[str]) -> int:
                  if getattr(args, flag) is not None}
     overrides.update({key: value for flag, (key, value) in SWITCHES.items()
                       if getattr(args, flag)})
+    if args.plugin:
+        overrides["run.plugins"] = ",".join(args.plugin)
     try:
         config = resolve(args.config, args.set, overrides)
     except ConfigError as e:

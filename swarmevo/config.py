@@ -25,6 +25,7 @@ from comms.runconfig import (
     to_toml,
     toml_value,
 )
+from robot import selection
 from robot.config import RobotConfig
 from world.config import WorldConfig
 
@@ -59,8 +60,11 @@ class Config:
 
 
 def config_from_dict(nested: dict[str, Any]) -> Config:
-    """Validated Config from a TOML-shaped dict; missing keys take the study's defaults."""
-    return Config(**sections_from_dict(nested, SECTIONS))
+    """Validated Config from a TOML-shaped dict; missing keys take the study's defaults. The
+    selection method is checked against robot.selection's registry (after run.plugins)."""
+    config = Config(**sections_from_dict(nested, SECTIONS))
+    selection.method(config.run.selection)
+    return config
 
 
 def parse_assignment(text: str) -> tuple[str, str, Any]:

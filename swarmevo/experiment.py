@@ -55,15 +55,18 @@ from typing import Any
 
 import numpy as np
 
-from comms.tasks import TASKS
-from robot.selection import SELECTIONS
+from comms import tasks
+from comms.runconfig import NEUTRAL_KEYS, import_plugins
+from robot import selection
 from swarmevo.config import MODES, Config, ConfigError, config_from_dict, resolve, toml_value
 from swarmevo.progress import Progress
 
+STUDY_TASKS = (tasks.NAVIGATION.name, tasks.FORAGING.name)
 PRESETS: dict[str, dict[str, object]] = {
-    "paper": {"tasks": tuple(TASKS), "selections": SELECTIONS, "runs": 30, "steps": 500_000, "axes": {}},
+    "paper": {"tasks": STUDY_TASKS, "selections": selection.STUDY, "runs": 30, "steps": 500_000,
+              "axes": {}},
     # quick: 40 runs of ~25 generations, measured 30 s on 2 cores (5 runs: p can reach < 0.01)
-    "quick": {"tasks": tuple(TASKS), "selections": SELECTIONS, "runs": 5, "steps": 50_000,
+    "quick": {"tasks": STUDY_TASKS, "selections": selection.STUDY, "runs": 5, "steps": 50_000,
               "axes": {"run.robots": (20,)}},
 }
 SHORT_AXES = {"robots": "run.robots", "loss": "comms.loss"}
@@ -71,9 +74,6 @@ SHORT_AXES = {"robots": "run.robots", "loss": "comms.loss"}
 FIXED_KEYS = {"run.task": "--tasks", "run.selection": "--selections", "run.steps": "--steps",
               "run.seed": "--seed (the base seed)", "run.mode": "--mode"}
 """Keys a sweep sets itself: --vary refuses them, naming the flag to use."""
-NEUTRAL_KEYS = ("run.mode", "run.record")
-"""Keys that do not change a run's records (the two modes give identical records; sweeps do
-not record): ignored when a finished run is compared with a cell."""
 STOP_GRACE_S = 5.0  # after Ctrl-C: time for runs to stop on their own before being signalled
 STOP_TIMEOUT_S = 30.0  # then time to stop on SIGTERM before being killed
 
@@ -142,11 +142,14 @@ def run_dir(root: Path, cell: Cell) -> Path:
     return path / f"run-{cell.run:03d}"
 
 
-def run_settings(cell: Cell, steps: int, base_seed: int, mode: str) -> dict[str, dict[str, object]]:
+def run_settings(cell: Cell, steps: int, base_seed: int, mode: str,
+                 plugins: str = "") -> dict[str, dict[str, object]]:
     """The run's configuration as a nested dict (swarmevo.config.config_from_dict's input)."""
     settings: dict[str, dict[str, object]] = {
         "run": {"mode": mode, "task": cell.task, "selection": cell.selection, "steps": steps,
                 "seed": cell_seed(base_seed, cell), "record": False}}
+    if plugins:
+        settings["run"]["plugins"] = plugins
     for key, value in cell.axes:
         section, _, name = key.partition(".")
         settings.setdefault(section, {})[name] = value
@@ -442,10 +445,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                    help="paper: the study (2 x 4 x 30 runs x 500000 steps, 50 robots); "
                         "quick: a small grid for trying things (default: paper)")
-    p.add_argument("--tasks", type=_names(tuple(TASKS), "task"), metavar="LIST",
-                   help="comma list of " + ", ".join(TASKS))
-    p.add_argument("--selections", type=_names(SELECTIONS, "selection"), metavar="LIST",
-                   help="comma list of " + ", ".join(SELECTIONS))
+    p.add_argument("--tasks", type=_names(tuple(tasks.TASKS), "task"), metavar="LIST",
+                   help="comma list of " + ", ".join(tasks.TASKS))
+    p.add_argument("--selections", type=_names(selection.names(), "selection"), metavar="LIST",
+                   help="comma list of " + ", ".join(selection.names()))
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE (in every run's process too: run.plugins) before anything "
+                        "else, e.g. your own selection method or task (repeatable)")
     p.add_argument("--runs", type=_positive, metavar="N", help="independent runs per grid cell")
     p.add_argument("--steps", type=_positive, metavar="N", help="simulation steps per run")
     p.add_argument("--robots", type=_positives, metavar="LIST",
@@ -491,14 +497,23 @@ def plan(args: argparse.Namespace) -> list[tuple[dict, Path]]:
     cells = grid(value["tasks"], value["selections"], sweep_axes(args), value["runs"])
     if args.shard:
         cells = shard(cells, *args.shard)
-    return [(run_settings(c, value["steps"], args.seed, args.mode), run_dir(args.out, c))
+    plugins = ",".join(args.plugin)
+    return [(run_settings(c, value["steps"], args.seed, args.mode, plugins), run_dir(args.out, c))
             for c in cells]
 
 
 def main(argv: list[str]) -> int:
-    """Parse, validate everything before writing, run the sweep, then analyse it."""
-    args = parser().parse_args(argv)
+    """Import the plugins, parse, validate everything before writing, run the sweep, then
+    analyse it."""
     prog = "swarmevo experiment"
+    first = argparse.ArgumentParser(add_help=False)
+    first.add_argument("--plugin", action="append", default=[])
+    try:  # before the parser is made: its --tasks and --selections allow what plugins register
+        import_plugins(",".join(first.parse_known_args(argv)[0].plugin))
+    except ConfigError as error:
+        print(f"{prog}: --plugin: {error}", file=sys.stderr)
+        return 2
+    args = parser().parse_args(argv)
     if args.out.exists() and not args.out.is_dir():
         print(f"{prog}: --out: {args.out} exists and is not a directory", file=sys.stderr)
         return 2

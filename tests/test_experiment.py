@@ -190,7 +190,7 @@ def test_the_sweeps_runs_make_every_file_of_the_report(tmp_path, monkeypatch):
     out = report.parent
     _check_report(out, len(cells))
     names = {p.name for p in (out / "figures").iterdir()}
-    assert {"loss_navigation.png", "loss_foraging.png"} <= names
+    assert {"against_loss_navigation.png", "against_loss_foraging.png"} <= names
 
 
 def _check_report(out: Path, runs: int) -> None:

@@ -1,8 +1,11 @@
 import numpy as np
 import pytest
 
+from comms.runconfig import ConfigError
+from robot.config import RobotConfig
 from robot.mutation import mutate
 from robot.selection import (
+    METHODS,
     rank_probabilities,
     select_best,
     select_random,
@@ -77,9 +80,28 @@ def test_random_is_uniform_and_ignores_fitness(rng):
 
 
 def test_selection_by_name_and_unknown(rng):
-    assert selection("best")(np.array([0.0, 1.0]), rng) == 1
-    with pytest.raises(ValueError, match="allowed"):
-        selection("roulette")
+    assert selection("best", RobotConfig())(np.array([0.0, 1.0]), rng) == 1
+    with pytest.raises(ConfigError, match="run.selection: 'roulette' is not allowed; allowed: best"):
+        selection("roulette", RobotConfig())
+
+
+def test_tournament_size_comes_from_the_robot_config(rng):
+    # k = n: the whole pool competes, the fittest always wins
+    fit = np.array([0.0, 3.0, 1.0, 2.0])
+    pick = selection("tournament", RobotConfig(tournament_k=4))
+    assert {pick(fit, rng) for _ in range(200)} == {1}
+
+
+@pytest.mark.parametrize("name", ["best", "rank", "tournament", "random"])
+@pytest.mark.parametrize("n", [1, 2, 3, 5])
+def test_each_rank_law_is_what_the_operator_does(rng, name, n):
+    m = METHODS[name]
+    params = m.params(RobotConfig(tournament_k=3 if name == "tournament" else 2))
+    law = m.rank_law(n, params)
+    assert law.shape == (n,) and law.sum() == pytest.approx(1.0)
+    fitness = rng.permutation(np.arange(n, dtype=float))  # distinct: rank i is fitness n - i
+    picks = frequencies(lambda f, r: m.select(f, r, **params), fitness, rng)
+    assert within(picks[np.argsort(-fitness)], law)
 
 
 def test_mutation_variance(rng):

@@ -5,7 +5,7 @@ import itertools
 import pytest
 from scipy.stats import mannwhitneyu
 
-from analysis.offline.stats import compare_selections, mann_whitney, pairwise_tests
+from analysis.offline.stats import a12, compare_selections, holm, mann_whitney, p_method, pairwise_tests
 
 
 def _u_by_counting(a, b):
@@ -16,15 +16,15 @@ def _u_by_counting(a, b):
 def test_fully_separated_samples_have_the_exact_p():
     low, high = [1, 2, 3, 4, 5], [6, 7, 8, 9, 10]
     # exact null distribution: 2 of the C(10, 5) = 252 orderings are this extreme (two-sided)
-    assert mann_whitney(low, high) == pytest.approx((0.0, 2 / 252))
-    assert mann_whitney(high, low) == pytest.approx((25.0, 2 / 252))
+    assert mann_whitney(low, high) == (0.0, pytest.approx(2 / 252), "exact")
+    assert mann_whitney(high, low) == (25.0, pytest.approx(2 / 252), "exact")
 
 
 def test_a_table_with_ties_matches_scipy_two_sided():
     a = [3.0, 3.0, 4.0, 5.0, 7.0, 8.0, 8.5]
     b = [1.0, 2.0, 3.0, 3.0, 6.0, 8.5]
-    u, p = mann_whitney(a, b)
-    assert u == _u_by_counting(a, b)
+    u, p, method = mann_whitney(a, b)
+    assert u == _u_by_counting(a, b) and method == "asymptotic"  # ties: the normal approximation
     reference = mannwhitneyu(a, b, alternative="two-sided")
     assert (u, p) == (reference.statistic, reference.pvalue)
     assert p != pytest.approx(mannwhitneyu(a, b, alternative="greater").pvalue)
@@ -67,3 +67,31 @@ def test_compare_selections_tests_each_condition_and_measure_separately():
     for t in tests:
         assert (t["selection_a"], t["selection_b"], t["loss"]) == ("best", "random", 0.0)
         assert t["significant"] is (t["measure"] == "f_c")
+
+
+def test_a12_of_hand_made_samples():
+    assert a12([1, 2, 3], [4, 5, 6]) == 0.0
+    assert a12([4, 5, 6], [1, 2, 3]) == 1.0
+    assert a12([1, 2, 3], [1, 2, 3]) == 0.5
+    # a = [2, 4], b = [1, 2, 3]: pairs a > b: 2>1, 4>1, 4>2, 4>3 = 4; one tie (2, 2): (4 + 0.5) / 6
+    assert a12([2, 4], [1, 2, 3]) == pytest.approx(0.75)
+    for a, b in (([3.0, 3.0, 4.0, 9.0], [1.0, 3.0, 8.0]), ([0.5] * 5, [0.5, 0.7])):
+        assert a12(a, b) == pytest.approx(_u_by_counting(a, b) / (len(a) * len(b)))
+        assert a12(a, b) + a12(b, a) == pytest.approx(1.0)
+
+
+def test_the_p_method_follows_scipys_auto_rule_and_is_the_one_used():
+    assert p_method(range(30), range(30, 60)) == "asymptotic"  # both samples larger than 8
+    assert p_method(range(8), range(30, 90)) == "exact"
+    assert p_method([1, 2, 2], [3, 4]) == "asymptotic"  # a tie
+    for a, b in ((list(range(6)), [2.5, 7, 8, 9]), (list(range(30)), [x + 0.5 for x in range(30)])):
+        assert mann_whitney(a, b)[1] == mannwhitneyu(a, b, alternative="two-sided").pvalue
+
+
+def test_holm_adjusts_step_down():
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+    tests = pairwise_tests({"a": [1, 2, 3, 4, 5], "b": [6, 7, 8, 9, 10], "c": [11, 12, 13, 14, 15]})
+    assert [t["p_holm"] for t in tests] == pytest.approx(holm([t["p_value"] for t in tests]))
+    assert all(t["p_holm"] >= t["p_value"] for t in tests)
+    assert {t["p_method"] for t in tests} == {"exact"} and tests[0]["A12"] == 0.0

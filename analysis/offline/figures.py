@@ -107,19 +107,71 @@ def _brackets(ax, selections: list[str], data: list[np.ndarray], pairs) -> None:
     ax.set_ylim(top=top + (len(pairs) + 1) * step)
 
 
-def loss_curves(
-    points: Mapping[str, Mapping[float, Sequence[float]]], path: Path, title: str, measure: str
+def measures_against(
+    points: Mapping[str, Mapping[str, Mapping[object, Sequence[float]]]], path: Path, title: str,
+    key: str,
 ) -> None:
-    """Median of `measure` against packet loss, one line per selection method, IQR as error bars.
+    """Each measure against the levels of one config key, one line per selection method: the
+    median over runs with the inter-quartile range as error bars, a panel per measure.
 
-    `points[selection][loss]` are the runs' values at that loss level.
+    `points[measure][selection][level]` are the runs' values at that level; numeric levels are
+    placed on a numeric axis, others (names, booleans) evenly in their given order.
     """
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    for selection, by_loss in points.items():
-        losses = sorted(by_loss)
-        q1, median, q3 = np.array([np.percentile(by_loss[p], [25, 50, 75]) for p in losses]).T
-        ax.errorbar(losses, median, yerr=[median - q1, q3 - median], marker="o", capsize=3,
-                    label=selection)
-    ax.set_xlabel("packet loss probability")
-    ax.set_ylabel(f"{measure} (median, IQR)")
-    _finish(fig, ax, title, path)
+    measures = list(points)
+    fig, axes = plt.subplots(1, len(measures), figsize=(3.4 * len(measures), 4.0), squeeze=False)
+    for ax, measure in zip(axes[0], measures, strict=True):
+        for selection, by_level in points[measure].items():
+            levels = list(by_level)
+            numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
+            x = np.array(levels, dtype=float) if numeric else np.arange(len(levels))
+            q1, median, q3 = np.array([np.percentile(by_level[v], [25, 50, 75]) for v in levels]).T
+            ax.errorbar(x, median, yerr=[median - q1, q3 - median], marker="o", capsize=3,
+                        label=selection)
+            if not numeric:
+                ax.set_xticks(x, [str(v).lower() for v in levels])
+        ax.set_title(measure)
+        ax.set_xlabel(key)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("median, IQR")
+    axes[0][-1].legend(fontsize="small")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def pressure_by_size(
+    sizes: Mapping[str, Sequence[int]], realised: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    promised: Mapping[str, np.ndarray], path: Path, title: str,
+) -> None:
+    """Left: how often each local population size n occurred, per method. Right: the share of
+    selections that chose a fittest entry at each n, as the operator's formula promises (line)
+    and as the runs realised it (markers, where at least 20 selections had that n).
+
+    `sizes[method]` are the n of every selection; `realised[method]` = (n values, share);
+    `promised[method]` = P(best) at the same n values (NaN where the method has no formula).
+    """
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.0))
+    for method, n in sizes.items():
+        n = np.asarray(n)
+        top = int(n.max()) if n.size else 1
+        values = np.arange(1, top + 1)
+        share = np.array([(n == v).mean() for v in values]) if n.size else np.zeros(top)
+        (line,) = left.plot(values, share, marker=".", label=method)
+        at, got = realised[method]
+        right.plot(at, promised[method], color=line.get_color(), lw=1.2)
+        right.plot(at, got, color=line.get_color(), marker="o", ls="none", ms=4, label=method)
+    left.set_xlabel("local population size n (own genome included)")
+    left.set_ylabel("share of selections")
+    left.grid(alpha=0.3)
+    left.legend(fontsize="small")
+    right.set_xlabel("local population size n")
+    right.set_ylabel("P(a fittest entry is chosen)")
+    right.set_ylim(-0.02, 1.02)
+    right.grid(alpha=0.3)
+    right.legend(fontsize="small", title="markers: realised; lines: formula",
+                 title_fontsize="x-small", loc="center right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)

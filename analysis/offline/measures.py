@@ -1,8 +1,9 @@
 """Measures of one run, computed after the run from its swarm fitness series.
 
 `swarm_fitness` is F_s(g) for g = 0, 1, ..., G-1: only the generations that
-every robot of the swarm completed (summary.json's "swarm_fitness").
-Generations are numbered from 0.
+every robot of the swarm completed (summary.json's "swarm_fitness"), cut by the
+report to its condition's horizon, so that every run of a comparison has the
+same G. Generations are numbered from 0.
 
 Indexing rule for "the last 8 % of generations" and "92 % of the generations"
 (one rule for both, so f_b is the first value of the f_c window):
@@ -54,7 +55,8 @@ def fixed_budget(swarm_fitness: Sequence[float] | np.ndarray) -> float:
 
 
 def target(runs: Sequence[Sequence[float] | np.ndarray]) -> float:
-    """f_t: 80 % of the highest F_s over all the given runs (all methods of a task)."""
+    """f_t: 80 % of the highest F_s over all the given runs (every method's runs of one
+    condition, cut to its horizon)."""
     peaks = [_series(run).max() for run in runs]
     if not peaks:
         raise ValueError("the target needs at least one run")

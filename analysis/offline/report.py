@@ -1,9 +1,11 @@
 """`swarmevo analyze DIR`: measures, tests, figures and report.md for every finished run under DIR.
 
-A finished run is a directory holding summary.json (written last by the
-runner); its config.toml says which task, selection, swarm size, run length
-and loss it ran. Runs are grouped into conditions (task, robots, steps, loss);
-within a condition the selection methods are compared.
+A finished run is a directory holding summary.json (written last by the runner); its config.toml
+says what it ran. Runs are grouped into conditions: runs that are comparable, that is, of the
+same task, swarm size, run length, loss and value of every other config key that varies among the
+runs (the seed, the selection method and keys that never change a run's records aside). Within a
+condition every run is cut to one generation horizon, the condition's target f_t is taken, and
+the selection methods are compared.
 """
 
 from __future__ import annotations
@@ -13,41 +15,46 @@ import csv
 import json
 import sys
 import tomllib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from analysis.offline import figures
+from analysis.offline import figures, pressure
 from analysis.offline.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
-from analysis.offline.stats import ALPHA, compare_selections
+from analysis.offline.stats import ALPHA, EXACT_MAX, compare_selections
+from comms import tasks
+from comms.runconfig import NEUTRAL_KEYS
+from robot import selection
+from robot.config import RobotConfig
 
-SELECTION_ORDER = ("best", "rank", "tournament", "random")
-TASK_ORDER = ("navigation", "foraging")
-CONDITION_KEYS = ("task", "robots", "steps", "loss")
-TARGET_KEYS = ("task", "robots")
-MEASURE_COLUMNS = ("task", "selection", "robots", "steps", "loss", "seed", "run",
-                   "generations", "f_t", *MEASURES)
-TEST_COLUMNS = (*CONDITION_KEYS, "measure", "selection_a", "selection_b", "n_a", "n_b",
-                "U", "p_value", "significant")
+BASE_KEYS = {"task": "run.task", "robots": "run.robots", "steps": "run.steps", "loss": "comms.loss"}
+"""The columns every condition has, and the config keys they come from."""
+NOT_CONDITIONS = {"run.seed", "run.selection", *NEUTRAL_KEYS}
+"""Keys that never make two runs incomparable."""
+RUN_COLUMNS = ("selection", "seed", "run", "generations", "horizon", "f_t", *MEASURES)
+TEST_COLUMNS = ("measure", "selection_a", "selection_b", "n_a", "n_b", "U", "A12", "p_value",
+                "p_method", "p_holm", "significant")
+PRESSURE_COLUMNS = ("selection", "selections", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
+                    "own_chance", "best_promised", "best_realised", "rank_promised",
+                    "rank_realised")
 
 
 @dataclass(frozen=True)
 class Run:
-    """One finished run: where it is, what it ran, its F_s series."""
+    """One finished run: where it is, what it ran (every config key), its F_s series."""
 
     path: str
-    task: str
+    directory: Path
     selection: str
-    robots: int
-    steps: int
-    loss: float
     seed: int
     settings: dict[str, object]
     swarm_fitness: np.ndarray
 
-    def key(self, names: tuple[str, ...]) -> tuple:
-        return tuple(getattr(self, n) for n in names)
+    def value(self, column: str) -> object:
+        """A condition column's value: a base column or a dotted config key."""
+        return self.settings.get(BASE_KEYS.get(column, column))
 
 
 def find_runs(root: Path) -> list[Path]:
@@ -69,18 +76,13 @@ def load_run(path: Path, root: Path) -> Run:
     """Read one run directory; raises (OSError, ValueError, KeyError) if it is unreadable."""
     config = tomllib.loads((path / "config.toml").read_text())
     summary = json.loads((path / "summary.json").read_text())
-    run = config["run"]
-    return Run(
-        path=path.relative_to(root).as_posix() or ".",
-        task=str(run["task"]),
-        selection=str(run["selection"]),
-        robots=int(run["robots"]),
-        steps=int(run["steps"]),
-        loss=float(config.get("comms", {}).get("loss", 0.0)),
-        seed=int(run["seed"]),
-        settings=_flatten(config),
-        swarm_fitness=np.asarray(summary["swarm_fitness"], dtype=float),
-    )
+    settings = _flatten(config)
+    settings.setdefault("comms.loss", 0.0)
+    settings["comms.loss"] = float(settings["comms.loss"])
+    return Run(path=path.relative_to(root).as_posix() or ".", directory=path,
+               selection=str(settings["run.selection"]), seed=int(settings["run.seed"]),
+               settings=settings,
+               swarm_fitness=np.asarray(summary["swarm_fitness"], dtype=float))
 
 
 def load_runs(root: Path) -> tuple[list[Run], list[str]]:
@@ -99,26 +101,72 @@ def load_runs(root: Path) -> tuple[list[Run], list[str]]:
     return runs, skipped
 
 
+def condition_keys(runs: list[Run]) -> tuple[str, ...]:
+    """The base columns, then every other config key whose value differs among the runs."""
+    keys = {k for run in runs for k in run.settings}
+    extra = sorted(k for k in keys - NOT_CONDITIONS - set(BASE_KEYS.values())
+                   if len({repr(run.settings.get(k)) for run in runs}) > 1)
+    return (*BASE_KEYS, *extra)
+
+
 def _ordered(values, order) -> list:
     return sorted(set(values), key=lambda v: (order.index(v) if v in order else len(order), v))
 
 
-def measure_rows(runs: list[Run]) -> tuple[list[dict[str, object]], dict[tuple, float]]:
-    """Per-run measures (measures.csv rows) and the target f_t per (task, robots)."""
-    groups: dict[tuple, list[np.ndarray]] = {}
+def _sort_key(condition: tuple) -> tuple:
+    order = tuple(tasks.TASKS)
+    task = condition[0]
+    return (order.index(task) if task in order else len(order), *map(repr, condition))
+
+
+@dataclass
+class Condition:
+    """Comparable runs: their shared horizon G and target f_t."""
+
+    key: tuple
+    runs: list[Run]
+    horizon: int
+    f_t: float
+    robot: RobotConfig
+
+    def series(self, run: Run) -> np.ndarray:
+        return run.swarm_fitness[:self.horizon]
+
+
+def conditions_of(runs: list[Run], keys: tuple[str, ...], horizon: int | None
+                  ) -> tuple[list[Condition], list[str]]:
+    """Group the runs; cut each group to one horizon (its smallest G, or `horizon`: runs with
+    fewer complete generations are left out) and take its target over the cut series."""
+    groups: dict[tuple, list[Run]] = {}
     for run in runs:
-        groups.setdefault(run.key(TARGET_KEYS), []).append(run.swarm_fitness)
-    targets = {key: target(series) for key, series in groups.items()}
+        groups.setdefault(tuple(run.value(k) for k in keys), []).append(run)
+    conditions, skipped = [], []
+    for key in sorted(groups, key=_sort_key):
+        members = groups[key]
+        if horizon is not None:
+            skipped += [f"`{r.path}`: {r.swarm_fitness.size} generations, fewer than the horizon "
+                        f"{horizon}" for r in members if r.swarm_fitness.size < horizon]
+            members = [r for r in members if r.swarm_fitness.size >= horizon]
+            if not members:
+                continue
+        g = horizon if horizon is not None else min(r.swarm_fitness.size for r in members)
+        robot = RobotConfig(**{k.split(".", 1)[1]: v for k, v in members[0].settings.items()
+                               if k.startswith("robot.")})
+        conditions.append(Condition(key, members, g, target([r.swarm_fitness[:g] for r in members]),
+                                    robot))
+    return conditions, skipped
+
+
+def measure_rows(conditions: list[Condition], keys: tuple[str, ...]) -> list[dict[str, object]]:
+    """measures.csv: one row per run, measured over its condition's horizon against its f_t."""
     rows = []
-    for run in runs:
-        f_t = targets[run.key(TARGET_KEYS)]
-        rows.append({
-            "task": run.task, "selection": run.selection, "robots": run.robots,
-            "steps": run.steps, "loss": run.loss, "seed": run.seed, "run": run.path,
-            "generations": int(run.swarm_fitness.size), "f_t": f_t,
-            **run_measures(run.swarm_fitness, f_t),
-        })
-    return rows, targets
+    for c in conditions:
+        labels = dict(zip(keys, c.key, strict=True))
+        for run in c.runs:
+            rows.append({**labels, "selection": run.selection, "seed": run.seed, "run": run.path,
+                         "generations": int(run.swarm_fitness.size), "horizon": c.horizon,
+                         "f_t": c.f_t, **run_measures(c.series(run), c.f_t)})
+    return rows
 
 
 def _write_csv(path: Path, columns: tuple[str, ...], rows: list[dict[str, object]]) -> None:
@@ -145,16 +193,22 @@ def _quartiles(values: list[float]) -> str:
     return f"{median:.4g} [{q1:.4g}, {q3:.4g}]"
 
 
-def _slug(condition: tuple, varying: set[str]) -> str:
-    parts = [str(condition[0])]
-    parts += [f"{k}-{v:g}" if isinstance(v, float) else f"{k}-{v}"
-              for k, v in zip(CONDITION_KEYS[1:], condition[1:], strict=True) if k in varying]
-    return "_".join(parts)
+def _label(key: str, value: object) -> str:
+    text = f"{value:g}" if isinstance(value, float) else str(value).lower() \
+        if isinstance(value, bool) else str(value)
+    return f"{key}-{text}"
 
 
-def _title(condition: tuple) -> str:
-    task, robots, steps, loss = condition
-    return f"{task}, {robots} robots, {steps} steps, loss {loss:g}"
+def _slug(key: tuple, keys: tuple[str, ...], varying: set[str]) -> str:
+    return "_".join([str(key[0])] + [_label(k, v) for k, v in zip(keys[1:], key[1:], strict=True)
+                                     if k in varying])
+
+
+def _title(key: tuple, keys: tuple[str, ...]) -> str:
+    labels = dict(zip(keys, key, strict=True))
+    extra = [f"{k} = {_fmt(v)}" for k, v in labels.items() if k not in BASE_KEYS]
+    return ", ".join([f"{labels['task']}, {labels['robots']} robots, {labels['steps']} steps, "
+                      f"loss {labels['loss']:g}", *extra])
 
 
 def _settings_section(runs: list[Run]) -> list[str]:
@@ -170,141 +224,220 @@ def _settings_section(runs: list[Run]) -> list[str]:
     return lines
 
 
-def _method_notes(rows: list[dict[str, object]]) -> list[str]:
+def _method_notes(keys: tuple[str, ...], horizon: int | None) -> list[str]:
+    cut = (f"the configured horizon G = {horizon} (runs with fewer complete generations are left "
+           "out)" if horizon is not None else "the smallest G of the condition's runs")
     return [
         "## How the measures are computed", "",
-        "- Every measure uses, per run, only the generations that **every robot completed** "
-        "(summary.json's `swarm_fitness`, F_s(g) = sum of each robot's fitness in its own g-th "
-        "generation). Runs can therefore differ in their number of generations G "
-        f"(here {min(r['generations'] for r in rows)} to {max(r['generations'] for r in rows)}).",
+        "- A **condition** is a group of comparable runs: same " + ", ".join(
+            f"`{k}`" for k in keys) + " (the keys that vary among these runs; the seed and the "
+        "selection method aside). Every statement below is per condition.",
+        "- Per run, F_s(g) is the sum of each robot's fitness in its own g-th generation, over the "
+        "generations **every robot completed** (summary.json's `swarm_fitness`). Runs end with "
+        f"slightly different numbers of them, so every run of a condition is cut to one horizon: "
+        f"{cut}. The horizon of each condition is in the table of targets.",
         "- Generations are numbered from 0. The f_c window starts at generation "
         f"floor({WINDOW_PERCENT} G / 100) (G = 250: generations 230 to 249, the last 8 %); "
         "f_c is the mean F_s over the window, f_b is F_s at its first generation.",
-        "- f_t is 80 % of the highest F_s over all runs of all selection methods of a task "
-        "(and swarm size; all loss levels and run lengths together). g_f is the first generation "
-        "with F_s >= f_t, or the last generation G - 1 if the run never reaches it; "
+        f"- f_t is {TARGET_FRACTION:.0%} of the highest F_s over the condition's runs of every "
+        "method, within the horizon; it is never pooled across conditions. g_f is the first "
+        "generation with F_s >= f_t, or G - 1 if the run never reaches it; "
         "f_a = sum over g of max(0, F_s(g) - f_t).",
-        "- Median curves: a generation is plotted while at least half of a method's runs have "
-        "it; its median and inter-quartile band use the runs that have it.",
-        "- Tests: two-sided Mann-Whitney U (scipy.stats.mannwhitneyu, default method) for every "
-        f"pair of selection methods, per condition and measure; significant when p < {ALPHA:g}. "
-        "U is the statistic of the first method of the pair.",
+        "- Median curves: median and inter-quartile band over a method's runs, per generation, "
+        "up to the horizon.",
+        "- Tests: two-sided Mann-Whitney U (scipy.stats.mannwhitneyu) for every pair of selection "
+        f"methods, per condition and measure; significant when the raw p < {ALPHA:g}, as in the "
+        "study. The p-value is exact when one sample has at most "
+        f"{EXACT_MAX} runs and no value is tied, asymptotic (normal approximation with tie and "
+        "continuity correction) otherwise; tests.csv names the method of each test. A12 is the "
+        "Vargha-Delaney effect size of the first method over the second (0.5: no effect; 0.71 "
+        "and 0.29 mark large effects). tests.csv also gives U and Holm's adjustment of the six "
+        "pairs of a condition and measure (`p_holm`).",
         "",
     ]
 
 
-def _condition_section(condition, members, tests, figure_names) -> list[str]:
-    selections = _ordered([r["selection"] for r in members], SELECTION_ORDER)
+def _condition_section(c: Condition, keys, members, tests, press, figure_names) -> list[str]:
+    selections = _ordered([r["selection"] for r in members], selection.names())
     generations = [r["generations"] for r in members]
-    lines = [f"## {_title(condition)}", "",
-             f"{len(members)} runs; generations per run {min(generations)} to {max(generations)}; "
-             f"target f_t = {members[0]['f_t']:.4g}.", "",
+    lines = [f"## {_title(c.key, keys)}", "",
+             f"{len(members)} runs; generations per run {min(generations)} to {max(generations)}, "
+             f"cut to the horizon G = {c.horizon}; target f_t = {c.f_t:.4g}.", "",
              "Measures, median [Q1, Q3]:", ""]
     lines += _table(["selection", "runs", *MEASURES], [
         [s, sum(r["selection"] == s for r in members),
          *(_quartiles([r[m] for r in members if r["selection"] == s]) for m in MEASURES)]
         for s in selections])
-    lines += [f"Mann-Whitney U tests, two-sided p per pair and measure; **n.s.** = not "
-              f"significant at p < {ALPHA:g} (U statistics in tests.csv):", ""]
+    lines += [f"Mann-Whitney U tests, two-sided p (A12 of the first method) per pair and measure; "
+              f"**n.s.** = not significant at p < {ALPHA:g}:", ""]
     pairs = list(dict.fromkeys((t["selection_a"], t["selection_b"]) for t in tests))
     cells = {(t["selection_a"], t["selection_b"], t["measure"]):
-             f"{t['p_value']:.3g}" + ("" if t["significant"] else " **n.s.**") for t in tests}
+             f"{t['p_value']:.3g} ({t['A12']:.2f})" + ("" if t["significant"] else " **n.s.**")
+             for t in tests}
     lines += _table(["pair", *MEASURES],
                     [[f"{a} vs {b}", *(cells.get((a, b, m), "") for m in MEASURES)]
                      for a, b in pairs])
+    if press:
+        lines += _pressure_table(press)
     for caption, name in figure_names:
         lines += [f"![{caption}](figures/{name})", ""]
     return lines
 
 
-def _draw_condition(condition, members, runs, tests, figure_dir, slug) -> list[tuple[str, str]]:
-    selections = _ordered([r["selection"] for r in members], SELECTION_ORDER)
-    series = {s: [run.swarm_fitness for run in runs if run.selection == s] for s in selections}
+def _pressure_table(rows: list[dict[str, object]]) -> list[str]:
+    lines = ["Selection pressure: n is the local population size at selection (own genome "
+             "included); P(best) the share of selections that chose a fittest entry, E[rank] the "
+             "mean normalised rank of the chosen entry (0 best, 1 worst), each as the operator's "
+             "formula promises at the sizes that occurred and as the runs realised it "
+             "(`chosen_rank` in generations.csv); the own genome's share against 1/n, what chance "
+             "gives. Selections with n = 1 are left out of every share but their own.", ""]
+    return lines + _table(
+        ["selection", "selections", "n median [Q1, Q3]", "share n = 1", "own kept",
+         "own by chance", "P(best) formula", "P(best) realised", "E[rank] formula",
+         "E[rank] realised"],
+        [[r["selection"], r["selections"], f"{r['n_median']:g} [{r['n_q1']:g}, {r['n_q3']:g}]",
+          r["n1_share"], r["own_kept"], r["own_chance"], r["best_promised"], r["best_realised"],
+          r["rank_promised"], r["rank_realised"]] for r in rows])
+
+
+def _pressures(c: Condition, selections: list[str]) -> dict[str, pressure.Pressure]:
+    by_method: dict[str, list[np.ndarray]] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # a run whose generations.csv has no rows
+        for run in c.runs:
+            table = pressure.read_selections(run.directory / "generations.csv", c.horizon)
+            if table is not None:
+                by_method.setdefault(run.selection, []).append(table)
+    return {s: pressure.Pressure.of(by_method[s]) for s in selections if s in by_method}
+
+
+def _draw_condition(c: Condition, keys, members, tests, press, figure_dir, slug
+                    ) -> list[tuple[str, str]]:
+    selections = _ordered([r["selection"] for r in members], selection.names())
+    series = {s: [c.series(run) for run in c.runs if run.selection == s] for s in selections}
     curves, boxes = f"fitness_{slug}.png", f"measures_{slug}.png"
-    figures.fitness_curves(series, figure_dir / curves, f"Median $F_s$: {_title(condition)}")
+    title = _title(c.key, keys)
+    figures.fitness_curves(series, figure_dir / curves, f"Median $F_s$: {title}")
     values = {m: {s: [r[m] for r in members if r["selection"] == s] for s in selections}
               for m in MEASURES}
     not_significant = {m: [(t["selection_a"], t["selection_b"]) for t in tests
                            if t["measure"] == m and not t["significant"]] for m in MEASURES}
     figures.measure_boxes(values, not_significant, figure_dir / boxes,
-                          f"{_title(condition)} (brackets: not significantly different)")
-    return [("median swarm fitness per generation", curves), ("measures per method", boxes)]
+                          f"{title} (brackets: not significantly different)")
+    names = [("median swarm fitness per generation", curves), ("measures per method", boxes)]
+    if any(p.sizes.size for p in press.values()):
+        name = f"pressure_{slug}.png"
+        top = max(int(p.sizes.max()) for p in press.values() if p.sizes.size)
+        at = np.arange(2, max(top, 2) + 1)
+        realised, promised = {}, {}
+        for s, p in press.items():
+            count, share = p.by_size(at)
+            realised[s] = (at, np.where(count >= 20, share, np.nan))
+            promised[s] = np.array([(pressure.promised(s, int(n), c.robot) or (np.nan,))[0]
+                                    for n in at])
+        figures.pressure_by_size({s: p.sizes for s, p in press.items()}, realised, promised,
+                                 figure_dir / name, f"Selection pressure: {title}")
+        names.append(("local population sizes and the pressure realised", name))
+    return names
 
 
-def _loss_section(rows, figure_dir, varying) -> list[str]:
-    """F_s (as f_c) against loss per selection method, for each task, swarm size and run length."""
-    lines = ["## Swarm fitness against packet loss", "",
-             "f_c (mean F_s over the last 8 % of generations), median and IQR over runs, "
-             "per selection method.", ""]
-    groups: dict[tuple, list] = {}
-    for r in rows:
-        groups.setdefault((r["task"], r["robots"], r["steps"]), []).append(r)
-    for (task, robots, steps), members in sorted(groups.items(), key=lambda kv: _sort_key(kv[0])):
-        if len({r["loss"] for r in members}) < 2:
-            continue
-        points: dict[str, dict[float, list[float]]] = {}
-        for s in _ordered([r["selection"] for r in members], SELECTION_ORDER):
-            for r in members:
-                if r["selection"] == s:
-                    points.setdefault(s, {}).setdefault(r["loss"], []).append(r["f_c"])
-        name = f"loss_{_slug((task, robots, steps, 0.0), varying - {'loss'})}.png"
-        figures.loss_curves(points, figure_dir / name,
-                            f"{task}, {robots} robots, {steps} steps", "f_c")
-        lines += [f"![f_c against loss: {task}, {robots} robots](figures/{name})", ""]
+def _against_sections(rows, conditions, keys, varying, figure_dir) -> list[str]:
+    """For each key that varies: each measure against its levels, one line per method, for
+    every combination of the other condition columns."""
+    lines = []
+    for key in [k for k in keys[1:] if k in varying]:
+        others = [k for k in keys if k != key]
+        groups: dict[tuple, list[dict]] = {}
+        for r in rows:
+            groups.setdefault(tuple(r[k] for k in others), []).append(r)
+        made = []
+        for group in sorted(groups, key=_sort_key):
+            members = groups[group]
+            levels = _ordered([r[key] for r in members], [])
+            if len(levels) < 2:
+                continue
+            methods = _ordered([r["selection"] for r in members], selection.names())
+            points = {m: {s: {v: [r[m] for r in members if r["selection"] == s and r[key] == v]
+                              for v in levels
+                              if any(r["selection"] == s and r[key] == v for r in members)}
+                          for s in methods} for m in MEASURES}
+            labels = dict(zip(others, group, strict=True))
+            slug = "_".join([str(labels["task"])] + [_label(k, v) for k, v in labels.items()
+                                                     if k in varying and k != "task"])
+            name = f"against_{key}_{slug}.png"
+            title = ", ".join(f"{k} {_fmt(v)}" for k, v in labels.items()
+                              if k == "task" or k in varying)
+            figures.measures_against(points, figure_dir / name, title, key)
+            made.append(f"![measures against {key}: {title}](figures/{name})")
+        if made:
+            lines += [f"## Measures against `{key}`", "",
+                      "Median and inter-quartile range over runs, per selection method and level. "
+                      "Each level is its own condition, with its own horizon and target, so g_f "
+                      "and f_a are measured against that level's f_t.", ""]
+            lines += [x for m in made for x in (m, "")]
     return lines
 
 
-def _sort_key(condition: tuple) -> tuple:
-    task = condition[0]
-    return (TASK_ORDER.index(task) if task in TASK_ORDER else len(TASK_ORDER), *condition)
+FIGURE_PREFIXES = ("fitness_", "measures_", "loss_", "pressure_", "against_")
 
 
-def analyze(root: Path, out: Path | None = None) -> Path:
+def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> Path:
     """Analyse every finished run under root; write the report into `out` (default root/report).
 
-    Writes measures.csv, tests.csv, figures/*.png and report.md; returns the
-    path of report.md. Raises FileNotFoundError when root holds no usable run.
+    Writes measures.csv, tests.csv, pressure.csv, figures/*.png and report.md; returns the path
+    of report.md. `horizon` cuts every run to that many generations (default: per condition, its
+    smallest). Raises FileNotFoundError when root holds no usable run.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "report"
     runs, skipped = load_runs(root)
     if not runs:
         raise FileNotFoundError(f"no finished run (a directory with summary.json) under {root}")
-    rows, targets = measure_rows(runs)
-    selections = _ordered([r.selection for r in runs], SELECTION_ORDER)
-    tests = compare_selections(rows, MEASURES, CONDITION_KEYS, selections)
+    keys = condition_keys(runs)
+    conditions, cut = conditions_of(runs, keys, horizon)
+    skipped += cut
+    if not conditions:
+        raise FileNotFoundError(f"no run under {root} reaches the horizon {horizon}")
+    rows = measure_rows(conditions, keys)
+    selections = _ordered([r["selection"] for r in rows], selection.names())
+    tests = compare_selections(rows, MEASURES, keys, selections)
 
     figure_dir = out / "figures"
     figure_dir.mkdir(parents=True, exist_ok=True)
     for old in figure_dir.glob("*.png"):  # figures of an earlier analysis, maybe other conditions
-        if old.name.startswith(("fitness_", "measures_", "loss_")):
+        if old.name.startswith(FIGURE_PREFIXES):
             old.unlink()
-    _write_csv(out / "measures.csv", MEASURE_COLUMNS, rows)
-    _write_csv(out / "tests.csv", TEST_COLUMNS, tests)
-
-    conditions = sorted({run.key(CONDITION_KEYS) for run in runs}, key=_sort_key)
-    varying = {k for i, k in enumerate(CONDITION_KEYS) if len({c[i] for c in conditions}) > 1}
+    varying = {k for i, k in enumerate(keys) if len({repr(c.key[i]) for c in conditions}) > 1}
     lines = ["# swarmevo experiment report", "",
-             f"{len(runs)} finished runs found under `{root}`, "
-             f"{len(conditions)} condition(s) (task, robots, steps, loss).", ""]
+             f"{len(rows)} finished runs found under `{root}`, {len(conditions)} condition(s).", ""]
     if skipped:
         lines += [f"Skipped {len(skipped)} run(s):", ""] + [f"- {s}" for s in skipped] + [""]
-    lines += _settings_section(runs) + _method_notes(rows)
-    lines += ["## Targets", ""] + _table(
-        ["task", "robots", "highest F_s", "f_t (80 %)"],
-        [[*key, f_t / TARGET_FRACTION, f_t]
-         for key, f_t in sorted(targets.items(), key=lambda kv: _sort_key(kv[0]))])
-    for condition in conditions:
-        members = [r for r in rows if tuple(r[k] for k in CONDITION_KEYS) == condition]
-        in_condition = [run for run in runs if run.key(CONDITION_KEYS) == condition]
-        condition_tests = [t for t in tests if tuple(t[k] for k in CONDITION_KEYS) == condition]
-        names = _draw_condition(condition, members, in_condition, condition_tests, figure_dir,
-                                _slug(condition, varying))
-        lines += _condition_section(condition, members, condition_tests, names)
-    if "loss" in varying:
-        lines += _loss_section(rows, figure_dir, varying)
-    lines += ["## Files", "", "- `measures.csv`: one row per run (f_t of its task alongside).",
+    lines += _settings_section([r for c in conditions for r in c.runs])
+    lines += _method_notes(keys, horizon)
+    lines += ["## Horizons and targets", ""] + _table(
+        ["condition", "runs", "horizon G", "highest F_s", "f_t (80 %)"],
+        [[_title(c.key, keys), len(c.runs), c.horizon, c.f_t / TARGET_FRACTION, c.f_t]
+         for c in conditions])
+    pressure_rows = []
+    for c in conditions:
+        labels = dict(zip(keys, c.key, strict=True))
+        members = [r for r in rows if tuple(r[k] for k in keys) == c.key]
+        condition_tests = [t for t in tests if tuple(t[k] for k in keys) == c.key]
+        press = _pressures(c, _ordered([r.selection for r in c.runs], selection.names()))
+        summaries = [{**labels, "selection": s, **p.summary(s, c.robot)} for s, p in press.items()]
+        pressure_rows += summaries
+        names = _draw_condition(c, keys, members, condition_tests, press, figure_dir,
+                                _slug(c.key, keys, varying))
+        lines += _condition_section(c, keys, members, condition_tests, summaries, names)
+    lines += _against_sections(rows, conditions, keys, varying, figure_dir)
+    _write_csv(out / "measures.csv", (*keys, *RUN_COLUMNS), rows)
+    _write_csv(out / "tests.csv", (*keys, *TEST_COLUMNS), tests)
+    _write_csv(out / "pressure.csv", (*keys, *PRESSURE_COLUMNS), pressure_rows)
+    lines += ["## Files", "",
+              "- `measures.csv`: one row per run (its condition's horizon and f_t alongside).",
               "- `tests.csv`: one row per condition, measure and pair of selection methods.",
+              "- `pressure.csv`: one row per condition and method: population sizes, and the "
+              "selection pressure the formula promises and the runs realised.",
               "- `figures/`: the PNG figures above.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
@@ -312,18 +445,26 @@ def analyze(root: Path, out: Path | None = None) -> Path:
 
 
 def main(argv: list[str]) -> int:
-    """`swarmevo analyze DIR [--out REPORT_DIR]`: exit 0, or 2 when DIR holds no finished run."""
+    """`swarmevo analyze DIR [--out REPORT_DIR] [--horizon G]`: exit 0, or 2 when DIR holds no
+    finished run."""
     parser = argparse.ArgumentParser(prog="swarmevo analyze", description=__doc__.splitlines()[0])
     parser.add_argument("dir", type=Path, help="directory holding run directories (any depth)")
     parser.add_argument("--out", type=Path, default=None,
-                        help="directory for report.md, measures.csv, tests.csv, figures/ "
-                             "(default: DIR/report)")
+                        help="directory for report.md, measures.csv, tests.csv, pressure.csv, "
+                             "figures/ (default: DIR/report)")
+    parser.add_argument("--horizon", type=int, default=None, metavar="G",
+                        help="cut every run to its first G generations (default: each condition's "
+                             "smallest number of complete generations)")
     args = parser.parse_args(argv)
     if not args.dir.is_dir():
         print(f"swarmevo analyze: DIR: {args.dir} is not a directory", file=sys.stderr)
         return 2
+    if args.horizon is not None and args.horizon < 1:
+        print(f"swarmevo analyze: --horizon: {args.horizon} is not allowed; allowed: an integer "
+              ">= 1", file=sys.stderr)
+        return 2
     try:
-        report = analyze(args.dir, args.out)
+        report = analyze(args.dir, args.out, args.horizon)
     except FileNotFoundError as error:
         print(f"swarmevo analyze: DIR: {error}", file=sys.stderr)
         return 2

@@ -1,8 +1,9 @@
-"""Pairwise comparison of selection methods: two-sided Mann-Whitney U tests.
+"""Pairwise comparison of selection methods: two-sided Mann-Whitney U tests and effect sizes.
 
-For one task (more exactly one condition: task, swarm size, run length, loss)
-and one measure, every pair of selection methods is tested; a difference is
-significant when p < ALPHA (the 1 % level, i.e. 99 % confidence).
+For one condition (a group of comparable runs) and one measure, every pair of selection methods
+is tested; a difference is significant when the raw two-sided p < ALPHA (the 1 % level, i.e. 99 %
+confidence), as in the study. Beside it: the Vargha-Delaney A12 effect size, the p-value method
+scipy used, and Holm's step-down adjustment of the condition's and measure's pairs.
 """
 
 from __future__ import annotations
@@ -10,19 +11,48 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from itertools import combinations
 
+import numpy as np
 from scipy.stats import mannwhitneyu
 
 ALPHA = 0.01
+EXACT_MAX = 8
+"""scipy's "auto" rule, made explicit so the report can name it: the exact distribution of U when
+one sample has at most 8 values and there are no ties, the normal approximation (with tie and
+continuity correction) otherwise."""
 
 
-def mann_whitney(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
-    """(U, p): U is the statistic of sample `a` (scipy's U1), p is two-sided.
+def p_method(a: Sequence[float], b: Sequence[float]) -> str:
+    """'exact' or 'asymptotic': how the p-value of a and b is computed (EXACT_MAX)."""
+    values = np.concatenate([np.asarray(a, float), np.asarray(b, float)])
+    ties = np.unique(values).size < values.size
+    return "exact" if min(len(a), len(b)) <= EXACT_MAX and not ties else "asymptotic"
 
-    scipy's default method: exact for small samples without ties, otherwise
-    the normal approximation with tie and continuity correction.
-    """
-    result = mannwhitneyu(a, b, alternative="two-sided")
-    return float(result.statistic), float(result.pvalue)
+
+def mann_whitney(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, str]:
+    """(U, p, method): U is the statistic of sample `a` (scipy's U1), p is two-sided."""
+    method = p_method(a, b)
+    result = mannwhitneyu(a, b, alternative="two-sided", method=method)
+    return float(result.statistic), float(result.pvalue), method
+
+
+def a12(a: Sequence[float], b: Sequence[float]) -> float:
+    """Vargha-Delaney A12: P(a value of a > one of b) + P(equal) / 2, from every pair.
+
+    0.5 is no effect; 0.56, 0.64 and 0.71 are the usual thresholds of a small, medium and
+    large effect (and 0.44, 0.36, 0.29 in the other direction)."""
+    x, y = np.asarray(a, float)[:, None], np.asarray(b, float)[None, :]
+    return float(((x > y).sum() + 0.5 * (x == y).sum()) / (x.size * y.size))
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error), in the given order."""
+    p = np.asarray(p_values, float)
+    order = np.argsort(p, kind="stable")
+    m = p.size
+    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    out = np.empty(m)
+    out[order] = np.minimum(adjusted, 1.0)
+    return out.tolist()
 
 
 def pairwise_tests(
@@ -32,16 +62,20 @@ def pairwise_tests(
     present = [name for name, values in samples.items() if len(values) > 0]
     tests: list[dict[str, object]] = []
     for a, b in combinations(present, 2):
-        u, p = mann_whitney(samples[a], samples[b])
+        u, p, method = mann_whitney(samples[a], samples[b])
         tests.append({
             "selection_a": a,
             "selection_b": b,
             "n_a": len(samples[a]),
             "n_b": len(samples[b]),
             "U": u,
+            "A12": a12(samples[a], samples[b]),
             "p_value": p,
+            "p_method": method,
             "significant": p < alpha,
         })
+    for test, adjusted in zip(tests, holm([t["p_value"] for t in tests]), strict=True):
+        test["p_holm"] = adjusted
     return tests
 
 

@@ -1,0 +1,117 @@
+"""The analysis on hand-made run directories with known answers: conditions, one horizon per
+condition, targets per condition, realised selection pressure; and sharded sweeps."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.offline.report import analyze
+from analysis.rundir import GENERATION_COLUMNS
+from swarmevo.config import config_from_dict
+from swarmevo.experiment import main as experiment
+
+
+def make_run(root: Path, name: str, series, selection="best", loss=0.0, seed=0, extra=None,
+             rows=()):
+    """A finished run directory: config.toml, summary.json with F_s, generations.csv rows."""
+    out = root / name
+    out.mkdir(parents=True)
+    settings = {"run": {"mode": "inline", "task": "foraging", "selection": selection,
+                        "robots": 4, "steps": 1000, "seed": seed}, "comms": {"loss": loss}}
+    for key, value in (extra or {}).items():
+        section, _, k = key.partition(".")
+        settings.setdefault(section, {})[k] = value
+    (out / "config.toml").write_text(config_from_dict(settings).to_toml())
+    (out / "summary.json").write_text(json.dumps({"swarm_fitness": list(map(float, series))}))
+    lines = [",".join(GENERATION_COLUMNS)] + [",".join(map(str, r)) for r in rows]
+    (out / "generations.csv").write_text("\n".join(lines) + "\n")
+    return out
+
+
+def read(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_each_condition_has_one_horizon_and_its_own_target(tmp_path):
+    root = tmp_path / "sweep"
+    # loss 0: G = 12 and 10 -> horizon 10; the best run's peak 20 lies beyond it
+    make_run(root, "a", [0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 20, 20], "best", seed=1)
+    make_run(root, "b", [0, 1, 1, 1, 1, 2, 2, 2, 2, 2], "rank", seed=2)
+    # loss 0.5: its own target (80 % of 100), never pooled with loss 0
+    make_run(root, "c", [0, 50, 100, 100, 100], "best", loss=0.5, seed=3)
+    make_run(root, "d", [0, 10, 20, 30, 40, 90], "rank", loss=0.5, seed=4)
+    # a varied key makes its own condition too
+    make_run(root, "e", [5, 5, 5], "best", extra={"comms.range": 40.0}, seed=5)
+    make_run(root, "f", [1, 2, 3], "rank", extra={"comms.range": 40.0}, seed=6)
+    report = analyze(root)
+    rows = {r["run"]: r for r in read(report.parent / "measures.csv")}
+    assert set(rows["a"]) >= {"comms.range", "horizon", "f_t"}
+    assert [rows[k]["horizon"] for k in "abcdef"] == ["10", "10", "5", "5", "3", "3"]
+    assert float(rows["a"]["f_t"]) == float(rows["b"]["f_t"]) == pytest.approx(8.0)
+    assert float(rows["c"]["f_t"]) == float(rows["d"]["f_t"]) == pytest.approx(80.0)
+    assert float(rows["e"]["f_t"]) == pytest.approx(4.0)
+    # measured on the cut series: a reaches 8 at g = 8; b never, so g_f = G - 1 = 9
+    assert (rows["a"]["g_f"], rows["b"]["g_f"], rows["d"]["g_f"]) == ("8", "9", "4")
+    assert float(rows["a"]["f_a"]) == pytest.approx(2.0)  # only F_s(9) = 10 above 8
+    assert float(rows["a"]["f_c"]) == pytest.approx(10.0)  # window of G = 10 starts at 9
+    text = report.read_text()
+    assert "cut to the horizon G = 10" in text and "cut to the horizon G = 5" in text
+    tests = read(report.parent / "tests.csv")
+    assert len(tests) == 3 * 4  # one pair, four measures, three conditions
+    assert {"A12", "p_method", "p_holm"} <= set(tests[0])
+
+
+def test_a_configured_horizon_leaves_out_shorter_runs(tmp_path):
+    root = tmp_path / "sweep"
+    make_run(root, "long", range(12), "best", seed=1)
+    make_run(root, "short", range(10), "rank", seed=2)
+    make_run(root, "other", range(12), "rank", seed=3)
+    report = analyze(root, horizon=11)
+    rows = read(report.parent / "measures.csv")
+    assert sorted(r["run"] for r in rows) == ["long", "other"]
+    assert {r["horizon"] for r in rows} == {"11"}
+    assert float(rows[0]["f_t"]) == pytest.approx(0.8 * 10)
+    assert "`short`: 10 generations, fewer than the horizon 11" in report.read_text()
+
+
+def test_realised_pressure_from_the_records(tmp_path):
+    root = tmp_path / "sweep"
+    # robot, generation, start, end, fitness, parent, heard, chosen_rank
+    rows = [(0, 0, 0, 9, 1.0, 0, 1, 1),   # alone: n = 1, left out of the shares
+            (1, 0, 0, 9, 1.0, 2, 3, 1),   # chose a fittest of 3, not its own
+            (2, 0, 0, 9, 1.0, 2, 2, 2),   # kept its own, the worse of 2
+            (3, 0, 0, 9, 1.0, 0, 4, 3)]   # the third of 4
+    make_run(root, "r", [1.0], "rank", rows=rows)
+    make_run(root, "b", [2.0], "best", rows=[(0, 0, 0, 9, 1.0, 1, 2, 1)], seed=1)
+    report = analyze(root)
+    press = {r["selection"]: r for r in read(report.parent / "pressure.csv")}
+    r = press["rank"]
+    assert (r["selections"], float(r["n1_share"])) == ("4", 0.25)
+    assert float(r["best_realised"]) == pytest.approx(1 / 3)
+    assert float(r["rank_realised"]) == pytest.approx((0 + 1 + 2 / 3) / 3)
+    assert float(r["own_kept"]) == pytest.approx(1 / 3)
+    assert float(r["own_chance"]) == pytest.approx((1 / 3 + 1 / 2 + 1 / 4) / 3)
+    # the formula at the sizes that occurred: rank's P(best) = 2 / (n + 1), E[rank] = 1/3
+    assert float(r["best_promised"]) == pytest.approx((2 / 4 + 2 / 3 + 2 / 5) / 3)
+    assert float(r["rank_promised"]) == pytest.approx(1 / 3)
+    assert (float(press["best"]["best_promised"]), float(press["best"]["best_realised"])) == (1, 1)
+    assert (report.parent / "figures" / "pressure_foraging.png").is_file()
+
+
+def test_sharded_sweep_gives_the_unsharded_report(tmp_path):
+    common = ["--tasks", "foraging", "--selections", "best,random", "--runs", "3", "--steps",
+              "3000", "--robots", "5", "--workers", "2"]
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert experiment([*common, "--out", str(whole)]) == 0
+    for i in (1, 2, 3, 4):
+        assert experiment([*common, "--out", str(parts), "--shard", f"{i}/4"]) == 0
+    analyze(parts)
+    for name in ("measures.csv", "tests.csv", "pressure.csv"):
+        assert (parts / "report" / name).read_text() == (whole / "report" / name).read_text()
+    text = [(d / "report" / "report.md").read_text().replace(str(d), "DIR") for d in (whole, parts)]
+    assert text[0] == text[1]
+    assert np.unique([r["seed"] for r in read(whole / "report" / "measures.csv")]).size == 6
