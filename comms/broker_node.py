@@ -53,6 +53,12 @@ class BrokerNode:
         self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
         self._sender_by_key = {keys.broadcast(i): i for i in range(self.n)}
         self._robot_keys = [signing(i) for i in range(self.n)] if signing else None
+        # a recorded run: the pairs lost in each recorded window, for the recorder (P.Lost)
+        self.record_every = run.record_every if run.record else 0
+        if self.record_every:
+            self._lost = np.zeros((self.n, self.n), dtype=bool)
+            self.lost_pub = publisher(session, keys.lost)
+            self.sent["lost"] = 0
         self.subs = [self.broadcasts.subscriber,
                      mailbox.subscribe(session, keys.state, "state",
                                        auth.checker(signing.world()) if signing else None),
@@ -209,6 +215,22 @@ class BrokerNode:
         for r, payload in zip(receivers.tolist(), payloads, strict=True):
             self._inbox_pub(r).put(payload)
         self.sent["inbox"] += len(payloads)
+        if self.record_every:
+            self._report_lost(t)
+
+    def _report_lost(self, t: int) -> None:
+        """Note tick t's dropped pairs; after the last tick of a recorded window (the ticks before a
+        recorded tick) or of the run, send the window's distinct pairs, if any."""
+        senders, receivers = self.core.lost_pairs
+        if senders.size:
+            self._lost[senders, receivers] = True
+        if (t + 1) % self.record_every == 0 or t + 1 >= self.steps:
+            senders, receivers = np.nonzero(self._lost)
+            if senders.size:
+                self._lost[senders, receivers] = False
+                for payload in P.encode_lost(t, senders, receivers):
+                    self.lost_pub.put(payload)
+                    self.sent["lost"] += 1
 
     def _inbox_pub(self, r: int) -> zenoh.Publisher:
         pub = self.inbox_pubs.get(r)

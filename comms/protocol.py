@@ -38,6 +38,7 @@ class Kind(IntEnum):
     END = 7
     STATS = 8
     PROGRESS = 9
+    LOST = 10
 
 
 class MalformedMessage(ValueError):
@@ -102,6 +103,10 @@ class KeyExprs:
     @property
     def stats_all(self) -> str:
         return f"{self.root}/stats/**"
+
+    @property
+    def lost(self) -> str:
+        return f"{self.root}/broker/lost"
 
     def alive(self, role: str, name: str | int = "") -> str:
         return f"{self.root}/alive/{role}" + (f"/{name}" if name != "" else "")
@@ -572,6 +577,47 @@ class State:
         if not (np.isfinite(poses).all() and np.isfinite(food).all()):
             raise MalformedMessage("STATE: non-finite pose or food position")
         return State(tick, flags, poses, food)
+
+
+# -- LOST ------------------------------------------------------------------------------------
+
+
+LOST_ROW = Layout(("sender", "u4"), ("receiver", "u4"))  # one pair, after the header
+MAX_LOST = 65535  # rows of one LOST (its count is a u16)
+
+
+@dataclass(frozen=True)
+class Lost:
+    """broker -> broker/lost, only in a run that records: the distinct (sender, receiver) pairs
+    whose deliveries were dropped in the ticks routed since the previous LOST, up to `tick`."""
+
+    tick: int
+    senders: np.ndarray
+    receivers: np.ndarray
+
+    def encode(self) -> bytes:
+        if self.senders.size > MAX_LOST or self.senders.size != self.receivers.size:
+            raise ValueError(f"LOST: {self.senders.size} senders, {self.receivers.size} receivers"
+                             f" (at most {MAX_LOST}, as many of each)")
+        rows = np.zeros(self.senders.size, LOST_ROW.dtype)
+        rows["sender"] = self.senders
+        rows["receiver"] = self.receivers
+        return HEADER.pack(VERSION, Kind.LOST, rows.size, self.tick) + rows.tobytes()
+
+    @staticmethod
+    def decode(payload: bytes) -> "Lost":
+        count, tick = _header(payload, Kind.LOST)
+        size = HEADER.size + LOST_ROW.size * count
+        if len(payload) != size:
+            raise MalformedMessage(f"LOST: {len(payload)} bytes, expected {size}")
+        rows = np.frombuffer(payload, LOST_ROW.dtype, count, HEADER.size)
+        return Lost(tick, rows["sender"].astype(np.int64), rows["receiver"].astype(np.int64))
+
+
+def encode_lost(tick: int, senders: np.ndarray, receivers: np.ndarray) -> list[bytes]:
+    """The LOST payloads of one window: as many as it takes to hold every pair."""
+    return [Lost(tick, senders[a:a + MAX_LOST], receivers[a:a + MAX_LOST]).encode()
+            for a in range(0, senders.size, MAX_LOST)]
 
 
 # -- END, STATS, PROGRESS --------------------------------------------------------------------

@@ -68,6 +68,10 @@ class Garbage:
             return p, 24, 1 + g  # the first row's fitness and genome
         if topic == "telemetry":
             return P.Telemetry(robot, 0, 0, tick, 1.0, robot, 0, 1).encode(), 24, 1
+        if topic == "lost":  # no floats: its last choice names robots that do not exist
+            k = int(self.rng.integers(1, 4))
+            ids = np.arange(k) + (self.n if self.rng.random() < 0.5 else 0)
+            return P.Lost(tick, ids, ids[::-1]).encode(), 0, 0
         if topic == "state":
             poses = np.zeros((self.n, 3))
             food = np.ones((4, 2))
@@ -113,7 +117,7 @@ class Garbage:
             return payload[:1] + bytes([int(r.integers(10, 256))]) + payload[2:]
         if choice == 5:
             return payload[:2] + struct.pack("<H", int(r.integers(0, 65536))) + payload[4:]
-        return with_floats(payload, offset, count, r)
+        return with_floats(payload, offset, count, r) if count else payload
 
     def messages(self, keys: P.KeyExprs, tick: int) -> Iterator[tuple[str, bytes]]:
         """One round over every key of the run (ticks around the current one)."""
@@ -124,6 +128,7 @@ class Garbage:
         yield keys.robot("x7", "telemetry"), self.binary("telemetry", 1, t)
         yield keys.robot(self.n + 5, "telemetry"), self.binary("telemetry", self.n + 5, t)
         yield keys.state, self.binary("state", 0, t)
+        yield keys.lost, self.binary("lost", 0, t)
         yield keys.end, self.json_like(P.Kind.END, t)
         yield keys.progress, self.json_like(P.Kind.PROGRESS, t)
         for name in ("world/world", "broker/broker", "robots/0-2", "robots/3-5", "junk/x"):

@@ -63,6 +63,11 @@ def sample_state(rng: np.random.Generator, n: int = 5, food: int = 4) -> P.State
                    food=rng.uniform(0.0, 1000.0, (food, 2)))
 
 
+def sample_lost(pairs: int = 3) -> P.Lost:
+    return P.Lost(tick=2024, senders=np.arange(pairs, dtype=np.int64) * 5,
+                  receivers=np.arange(pairs, dtype=np.int64) + 40)
+
+
 def binary_payloads(rng: np.random.Generator) -> list[tuple[str, bytes, object]]:
     """(name, valid payload, decoder) for every binary kind, including the edge shapes."""
     return [
@@ -76,6 +81,8 @@ def binary_payloads(rng: np.random.Generator) -> list[tuple[str, bytes, object]]
         ("telemetry", sample_telemetry().encode(), P.Telemetry.decode),
         ("state", sample_state(rng).encode(), P.State.decode),
         ("state-no-food", sample_state(rng, 8, 0).encode(), P.State.decode),
+        ("lost", sample_lost().encode(), P.Lost.decode),
+        ("lost-empty", sample_lost(0).encode(), P.Lost.decode),
     ]
 
 
@@ -174,6 +181,28 @@ def test_empty_inbox_keeps_its_genome_width(rng):
     d = P.Inbox.decode(sample_inbox(rng, 0, G_NAVIGATION).encode())
     assert d.senders.size == d.generations.size == d.fitness.size == 0
     assert d.genomes.shape == (0, G_NAVIGATION)
+
+
+def test_lost_round_trip():
+    for pairs in (0, 1, 5):
+        d = P.Lost.decode(sample_lost(pairs).encode())
+        assert d.tick == 2024
+        assert_array_exact(d.senders, sample_lost(pairs).senders)
+        assert_array_exact(d.receivers, sample_lost(pairs).receivers)
+
+
+def test_lost_of_a_large_window_is_split_and_a_single_one_is_bounded():
+    n = P.MAX_LOST + 10
+    senders, receivers = np.arange(n, dtype=np.int64), np.arange(n, dtype=np.int64)[::-1]
+    parts = [P.Lost.decode(p) for p in P.encode_lost(9, senders, receivers)]
+    assert [p.senders.size for p in parts] == [P.MAX_LOST, 10] and {p.tick for p in parts} == {9}
+    assert_array_exact(np.concatenate([p.senders for p in parts]), senders)
+    assert_array_exact(np.concatenate([p.receivers for p in parts]), receivers)
+    assert P.encode_lost(9, senders[:0], receivers[:0]) == []
+    with pytest.raises(ValueError):
+        P.Lost(9, senders, receivers).encode()
+    with pytest.raises(ValueError):
+        P.Lost(9, senders[:2], receivers[:3]).encode()
 
 
 def test_telemetry_round_trip():
@@ -411,6 +440,7 @@ DECODERS = {
     "end": (P.Kind.END, lambda p: P.decode_json(p, P.Kind.END)),
     "stats": (P.Kind.STATS, lambda p: P.decode_json(p, P.Kind.STATS)),
     "progress": (P.Kind.PROGRESS, lambda p: P.decode_json(p, P.Kind.PROGRESS)),
+    "lost": (P.Kind.LOST, P.Lost.decode),
 }
 
 
@@ -494,6 +524,8 @@ def test_documented_sizes(rng):
             assert len(sample_state(rng, n, f).encode()) == size
     assert len(sample_state(rng, 50, 150).encode()) == 3672
     assert len(P.encode_json(P.Kind.END, 0, {})) == 8 + 2
+    for pairs in (0, 1, 7):
+        assert len(sample_lost(pairs).encode()) == 8 + 8 * pairs
 
 
 def test_flag_values_and_kinds_as_documented():
@@ -501,7 +533,7 @@ def test_flag_values_and_kinds_as_documented():
         (1, 2, 4, 8, 16)
     assert {k.name: int(k) for k in P.Kind} == {
         "SENSE": 1, "ACT": 2, "BROADCAST": 3, "INBOX": 4, "TELEMETRY": 5, "STATE": 6,
-        "END": 7, "STATS": 8, "PROGRESS": 9}
+        "END": 7, "STATS": 8, "PROGRESS": 9, "LOST": 10}
     assert P.VERSION == 1
     assert P.n_sensors("foraging") == S_FORAGING and P.n_sensors("navigation") == S_NAVIGATION
 
@@ -546,6 +578,13 @@ def test_inbox_layout_as_documented():
     assert d.genomes.tolist() == [[0.1, 0.2, 0.3], [1.0, 2.0, 3.0]]
     assert P.Inbox(31, 6, np.array([4, 8]), np.array([1, 0]), np.array([2.5, -1.0]),
                    np.array([r[3] for r in rows])).encode() == hand
+
+
+def test_lost_layout_as_documented():
+    hand = struct.pack("<BBHI", 1, 10, 2, 74) + struct.pack("<II", 3, 9) + struct.pack("<II", 12, 0)
+    d = P.Lost.decode(hand)
+    assert d.tick == 74 and d.senders.tolist() == [3, 12] and d.receivers.tolist() == [9, 0]
+    assert P.Lost(74, np.array([3, 12]), np.array([9, 0])).encode() == hand
 
 
 def test_telemetry_layout_as_documented():
@@ -600,6 +639,7 @@ def test_keys_layout():
     assert k.state == "swarmevo/r1/world/state"
     assert k.end == "swarmevo/r1/world/end"
     assert k.progress == "swarmevo/r1/world/progress"
+    assert k.lost == "swarmevo/r1/broker/lost"
     assert k.stats("robots", "0-9") == "swarmevo/r1/stats/robots/0-9"
     assert k.stats_all == "swarmevo/r1/stats/**"
     assert k.alive("world") == "swarmevo/r1/alive/world"
