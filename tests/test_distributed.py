@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from analysis.rundir import GENERATION_COLUMNS
@@ -124,14 +125,24 @@ def test_ctrl_c_leaves_no_child_alive(tmp_path):
 
 
 def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
+    from analysis.live import rrd_writer as R
     from analysis.offline import rrd_reader as rrd
 
-    dist = run_distributed(small(steps=600, record_every=10), tmp_path / "rec")
-    r = rrd.read(tmp_path / "rec" / "recording.rrd")
+    cfg = small(steps=600, record_every=10, loss=0.25)
+    dist = run_distributed(cfg, tmp_path / "rec")
+    run_inline(cfg, tmp_path / "inline")
+    r, inline = rrd.read(tmp_path / "rec" / "recording.rrd"), rrd.read(tmp_path / "inline" / "recording.rrd")
     ticks, pos = r.robot_positions()
     assert ticks.tolist() == list(range(0, 601, 10)) and pos.shape[1:] == (10, 2)
     np_fs = r.swarm_fitness()[1].tolist()
     assert np_fs == dist["swarm_fitness"]
+    assert dist["messages"]["lost"]["sent"] == dist["messages"]["lost"]["received"] > 0
+    for entity in (R.DELIVERED, R.LOST):  # each drawn in the window it happened in, as inline draws it
+        for component in ("Arrows2D:origins", "Arrows2D:vectors"):
+            a, b = r.points(entity, component), inline.points(entity, component)
+            assert a[0].tolist() == b[0].tolist(), entity
+            assert all(np.array_equal(x, y) for x, y in zip(a[1], b[1], strict=True)), entity
+    assert sum(len(v) for v in r.points(R.LOST, "Arrows2D:vectors")[1]) > 0
     proc, out = launch_cli(tmp_path)
     try:
         wait_for(lambda: rows(out) >= 3, 120, "the first generations")

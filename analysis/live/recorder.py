@@ -61,6 +61,7 @@ class RecorderNode:
         self.malformed = self.foreign = 0
         self.received = {"telemetry": 0, "state": 0}
         self.signing = signing
+        self.drawn_later: P.State | None = None  # a recorded STATE, see _draw
         self.subs = [mailbox.subscribe(session, keys.telemetry("*"), "telemetry",
                                        self._authentic if signing else None),
                      mailbox.subscribe(session, keys.state, "state",
@@ -71,6 +72,8 @@ class RecorderNode:
                      mailbox.watch(session, keys.alive("world"), "alive-world")]
         if observer is not None:
             self.subs.append(mailbox.subscribe(session, keys.inbox("*"), "inbox"))
+            self.subs.append(mailbox.subscribe(session, keys.lost, "lost"))
+            self.received["lost"] = 0
 
     def _authentic(self, key: str, payload: bytes, tag: bytes | None) -> bool:
         """Runs in zenoh's thread: only reads the keys."""
@@ -99,8 +102,16 @@ class RecorderNode:
                 elif self.observer is not None and senders.size:
                     self.observer.deliveries(tick, senders, np.full(senders.size, receiver),
                                              _NONE, _NONE)
+            elif tag == "lost":
+                self.received["lost"] += 1
+                lost = P.Lost.decode(payload)
+                if (lost.senders >= self.n).any() or (lost.receivers >= self.n).any():
+                    self.foreign += 1
+                elif self.observer is not None:
+                    self.observer.deliveries(lost.tick, _NONE, _NONE, lost.senders, lost.receivers)
             elif tag == "end":
                 self.end = P.decode_json(payload, P.Kind.END)[1]
+                self._draw()
             elif tag == "stats":
                 body = P.decode_stats(payload)[1]
                 self.stats[key.rsplit("/stats/", 1)[-1]] = body
@@ -135,15 +146,24 @@ class RecorderNode:
         if flags.size != self.n:
             self.malformed += 1
             return
-        if self.observer is not None and tick % self.observer.every == 0:
-            s = P.State.decode(payload)
-            self.observer.world_state(s.tick, s.poses[:, :2], s.poses[:, 2],
-                                      (s.flags & P.LISTENING) != 0,
-                                      s.food if self.foraging else None)
+        if self.observer is not None:
+            if self.drawn_later is not None and tick > self.drawn_later.tick:
+                self._draw()
+            if tick % self.observer.every == 0:
+                self.drawn_later = P.State.decode(payload)
         if self.lockstep and tick >= 1:
             done = np.flatnonzero(flags & P.GENERATION_DONE)
             self.expected[tick - 1] = set(done.tolist()) if done.size else set()
             self._flush()
+
+    def _draw(self) -> None:
+        """Hand the recorded STATE held back to the observer. It is held until a later STATE (or END):
+        by then the broker has sent the deliveries and losses of the tick before it, which belong to
+        the window drawn with it."""
+        s, self.drawn_later = self.drawn_later, None
+        if s is not None and self.observer is not None:
+            self.observer.world_state(s.tick, s.poses[:, :2], s.poses[:, 2], (s.flags & P.LISTENING) != 0,
+                                      s.food if self.foraging else None)
 
     def _flush(self) -> None:
         while self.written_through + 1 in self.expected:
@@ -224,6 +244,7 @@ class RecorderNode:
     def close(self) -> None:
         self.writer.close()
         if self.observer is not None:
+            self._draw()
             self.observer.close()
 
 
