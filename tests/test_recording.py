@@ -1,4 +1,4 @@
-"""The rerun recorder, read back by program, and the `swarmevo view` command (no GUI is launched)."""
+"""The rerun recorder, read back by program."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ import pytest
 
 from analysis.live import rrd_writer as R
 from analysis.offline import rrd_reader as rrd
-from swarmevo import view
 from tests.helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,14 +118,46 @@ def test_robot_points_at_every_recorded_tick_match_the_poses_fed(recorded, data)
     assert rec.static[R.ROBOTS]["Points2D:labels"] == [str(i) for i in range(N)]
 
 
-def test_colours_follow_the_phase(recorded, data) -> None:
+MIRROR = 200.0  # the walls' y_min + y_max: stored y' = 200 - y
+
+
+def test_classes_follow_the_phase(recorded, data) -> None:
     _, rec = recorded
-    col = rec.column(R.ROBOTS, "Points2D:colors")
+    col = rec.column(R.ROBOTS, "Points2D:class_ids")
     assert 1 < len(col.rows) < len(recorded_ticks())  # re-logged on change only
     for t in recorded_ticks():
         latest = col.rows[np.searchsorted(col.times, t, side="right") - 1].values.to_numpy()
-        expected = np.where(data[t]["listening"], R.LISTENING_RGBA, R.EVALUATING_RGBA)
+        expected = np.where(data[t]["listening"], R.LISTENING.id, R.EVALUATING.id)
         assert latest.tolist() == expected.tolist(), t
+
+
+def test_one_annotation_context_names_and_colours_every_class(recorded) -> None:
+    _, rec = recorded
+    [context] = rec.static[""]["AnnotationContext:context"]  # at the root: for every view
+    got = {c["class_id"]: (c["class_description"]["info"]["label"], c["class_description"]["info"]["color"])
+           for c in context}
+    assert got == {c.id: (c.label, c.rgba) for c in R.CLASSES}
+    assert len({c.rgba for c in R.CLASSES}) == len(R.CLASSES)
+    for entity, style in ((R.ROBOTS, None), (R.WALLS, R.WALL), (R.TRAILS, R.TRAIL), (R.HEADINGS, R.HEADING),
+                          (R.DELIVERED, R.DELIVERED_STYLE), (R.LOST, R.LOST_STYLE)):
+        static = rec.static[entity]
+        assert static[next(k for k in static if k.endswith(":show_labels"))] == [False], entity
+        if style is not None:
+            assert static[next(k for k in static if k.endswith(":class_ids"))] == [style.id], entity
+    lost_order = rec.static[R.LOST]["Arrows2D:draw_order"][0]
+    assert lost_order > rec.static[R.DELIVERED]["Arrows2D:draw_order"][0]  # never hidden by a delivered one
+    legend = {e for e in rec.entities if e.startswith(R.LEGEND + "/") and e.endswith("/name")}
+    assert {rec.static[e]["Points2D:labels"][0] for e in legend} == {c.label for c in R.CLASSES}
+
+
+def test_arena_is_stored_y_up_and_read_back_in_the_run_coordinates(recorded, data) -> None:
+    _, rec = recorded
+    assert rec.mirror == MIRROR
+    _, stored = rec.points(R.ROBOTS)
+    np.testing.assert_allclose(stored[3][:, 1], MIRROR - data[3 * EVERY]["positions"][:, 1], atol=1e-4)
+    np.testing.assert_allclose(stored[3][:, 0], data[3 * EVERY]["positions"][:, 0], atol=1e-4)
+    bottom = np.array(rec.static[R.WALLS]["LineStrips2D:strips"])[0]  # the wall along y = 0
+    assert bottom[:, 1].tolist() == [MIRROR, MIRROR]
 
 
 def test_food_is_relogged_only_when_it_changes(recorded, data) -> None:
@@ -151,11 +182,23 @@ def test_swarm_and_robot_fitness_series_equal_what_was_fed(recorded) -> None:
         assert values.tolist() == [f for r, _, _, f in robot if r == i]
 
 
+def test_robot_fitness_quartiles_per_generation(recorded) -> None:
+    _, rec = recorded
+    robot, swarm = generations()
+    col = rec.column(R.FITNESS_QUARTILES, "Scalars:scalars", timeline=R.GENERATION)
+    assert col.times.tolist() == [g for g, _, _ in swarm]
+    for g, row in zip(col.times, col.rows, strict=True):
+        fitness = [f for _, gg, _, f in robot if gg == g]
+        np.testing.assert_allclose(row.as_py(), np.percentile(fitness, [25, 50, 75]))
+    ticks = rec.column(R.FITNESS_QUARTILES, "Scalars:scalars", timeline=R.TICK).times
+    assert ticks.tolist() == [t for _, _, t in swarm]
+
+
 def test_walls_and_config_are_static(recorded) -> None:
     _, rec = recorded
     assert R.WALLS not in rec.temporal and R.CONFIG not in rec.temporal
     strips = np.array(rec.static[R.WALLS]["LineStrips2D:strips"])
-    np.testing.assert_array_equal(strips.reshape(-1, 4), WALLS)
+    np.testing.assert_array_equal(R.y_up(strips, MIRROR).reshape(-1, 4), WALLS)
     assert CONFIG in rec.config_text()
 
 
@@ -166,14 +209,27 @@ def test_trails_join_consecutive_recorded_positions(recorded, data) -> None:
     for t, row in zip(col.times, col.rows, strict=True):
         segs = np.array(row.as_py())
         assert segs.shape == (N, 2, 2)
-        np.testing.assert_allclose(segs[:, 0], data[t - EVERY]["positions"], atol=1e-4)
-        np.testing.assert_allclose(segs[:, 1], data[t]["positions"], atol=1e-4)
+        np.testing.assert_allclose(R.y_up(segs[:, 0], MIRROR), data[t - EVERY]["positions"], atol=1e-4)
+        np.testing.assert_allclose(R.y_up(segs[:, 1], MIRROR), data[t]["positions"], atol=1e-4)
+
+
+def test_headings_run_from_the_centre_to_the_rim(recorded, data) -> None:
+    _, rec = recorded
+    col = rec.column(R.HEADINGS, "LineStrips2D:strips")
+    assert col.times.tolist() == recorded_ticks()
+    for t, row in zip(col.times, col.rows, strict=True):
+        segs = R.y_up(np.array(row.as_py()), MIRROR)
+        d = data[t]
+        np.testing.assert_allclose(segs[:, 0], d["positions"], atol=1e-3)
+        unit = np.stack((np.cos(d["angles"]), np.sin(d["angles"])), axis=1)
+        np.testing.assert_allclose(segs[:, 1], d["positions"] + RADIUS * unit, atol=1e-3)
 
 
 @pytest.mark.parametrize(("entity", "senders", "receivers"), [
     (R.DELIVERED, "senders", "receivers"), (R.LOST, "lost_senders", "lost_receivers")])
 def test_arrows_are_the_distinct_transfers_since_the_previous_recorded_tick(recorded, data, entity, senders,
                                                                             receivers) -> None:
+    """Rim to rim, a lost one half as long: checked in the stored (y-up) frame."""
     _, rec = recorded
     times, origins = rec.points(entity, "Arrows2D:origins")
     _, vectors = rec.points(entity, "Arrows2D:vectors")
@@ -182,13 +238,16 @@ def test_arrows_are_the_distinct_transfers_since_the_previous_recorded_tick(reco
         latest = np.searchsorted(times, t, side="right") - 1  # what the viewer shows at t (latest-at)
         o, v = (origins[latest], vectors[latest]) if latest >= 0 else (np.zeros((0, 2)), np.zeros((0, 2)))
         assert len(o) == len(pairs), t
-        pos = data[t]["positions"]
+        pos = R.y_up(data[t]["positions"], MIRROR).astype(np.float64)
+        share = 0.5 if entity == R.LOST else 1.0
         for s, r in pairs:  # an arrow from the sender's rim (centre if the bodies touch) towards the receiver
             d = pos[r] - pos[s]
-            start = pos[s] + (RADIUS * d / np.linalg.norm(d) if np.linalg.norm(d) > 2 * RADIUS else 0)
-            hit = np.flatnonzero(np.linalg.norm(o - start, axis=1) < 1e-3)
-            unit = d / np.linalg.norm(d)
-            assert any(np.allclose(v[i] / np.linalg.norm(v[i]), unit, atol=1e-4) for i in hit)
+            dist = np.linalg.norm(d)
+            start = pos[s] + (RADIUS * d / dist if dist > 2 * RADIUS else 0)
+            length = share * (dist - 2 * RADIUS if dist > 2 * RADIUS else dist)
+            hit = [i for i in np.flatnonzero(np.linalg.norm(o - start, axis=1) < 1e-3)
+                   if np.allclose(v[i], length * d / dist, atol=1e-3)]
+            assert hit, (t, s, r)
 
 
 def test_rays_start_at_the_rim_and_reach_activation_times_range(recorded, data) -> None:
@@ -200,7 +259,7 @@ def test_rays_start_at_the_rim_and_reach_activation_times_range(recorded, data) 
     d = data[t]
     k = 3
     unit = np.array([np.cos(d["angles"][2] + k * np.pi / 4), np.sin(d["angles"][2] + k * np.pi / 4)])
-    np.testing.assert_allclose(segs[2, k, 0], d["positions"][2] + RADIUS * unit, atol=1e-3)
+    np.testing.assert_allclose(R.y_up(segs[2, k, 0], MIRROR), d["positions"][2] + RADIUS * unit, atol=1e-3)
     length = np.linalg.norm(segs[2, k, 1] - segs[2, k, 0])
     np.testing.assert_allclose(length, d["obstacle_rays"][2, k] * RANGE, rtol=1e-4)
 
@@ -333,34 +392,3 @@ def test_several_recordings_in_one_process_stay_apart(tmp_path: Path, data) -> N
     record(b, data[:40])
     assert len(rrd.read(a).robot_positions()[0]) == 10
     assert len(rrd.read(b).robot_positions()[0]) == 4
-
-
-# ----- swarmevo view -----
-
-
-def test_view_command_lines() -> None:
-    exe, rec = Path("/venv/bin/rerun"), Path("run/recording.rrd")
-    assert view.viewer_command(exe, rec) == ["/venv/bin/rerun", "run/recording.rrd"]
-    assert view.viewer_command(exe, rec, web=True) == ["/venv/bin/rerun", "run/recording.rrd", "--web-viewer"]
-    assert view.viewer_command(exe, rec, web=True, port=9100)[-2:] == ["--web-viewer-port", "9100"]
-
-
-def test_view_finds_the_rerun_of_this_interpreter() -> None:
-    assert view.find_rerun() == RERUN
-
-
-def test_view_runs_the_viewer_on_the_run_recording(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    (tmp_path / "recording.rrd").write_bytes(b"")
-    calls = []
-    monkeypatch.setattr(view.subprocess, "call", lambda cmd: calls.append(cmd) or 0)
-    assert view.main([str(tmp_path), "--web"]) == 0
-    assert calls == [[str(RERUN), str(tmp_path / "recording.rrd"), "--web-viewer"]]
-
-
-def test_view_missing_run_or_recording_exits_2(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.setattr(view.subprocess, "call", lambda cmd: pytest.fail("must not launch"))
-    assert view.main([str(tmp_path / "nope")]) == 2
-    assert "no run directory" in capsys.readouterr().err
-    assert view.main([str(tmp_path)]) == 2
-    assert "recording.rrd" in capsys.readouterr().err

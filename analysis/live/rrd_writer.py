@@ -7,23 +7,35 @@ folded into a sender x receiver matrix. Recorded ticks are copied into numpy buf
 and sent with ``send_columns``, one chunk per entity per flush, never one ``rr.log``
 per tick.
 
-What is shown (entity paths are the module constants below):
+The arena is stored y-up for the viewer, whose 2-D views put y = 0 at the top: every
+arena point is recorded as (x, y') with y' = y_min + y_max - y over the walls' extent
+(for an arena from 0 to H: y' = H - y), so the picture is a y-up plot of the run and
+hover coordinates read (x, H - y). ``rrd_reader`` undoes it.
 
-- ``config``: the run's resolved configuration (TOML in a markdown document), static.
+What is shown (entity paths are the module constants below); colours and names come from
+one annotation context (``CLASSES``), which is also the legend:
+
+- ``config``: the run's resolved configuration (TOML in a markdown document), static;
+  ``notes``: how to read the views, static; ``legend/*``: a swatch and a name per class.
 - ``arena/walls``: the walls as line segments, static.
-- ``arena/robots``: one point per robot (instance i = robot id) with its body radius
-  and its id as label; colour = phase (evaluating / listening), re-logged on change.
+- ``arena/robots``: one disc per robot (instance i = robot id) of its body radius, class =
+  phase (evaluating / listening), re-logged on change; the id is its label, shown on hover.
+- ``arena/headings``: per recorded tick, a line from each robot's centre to its rim.
 - ``arena/trails``: per recorded tick, one segment per robot from its previous
   recorded position; the default blueprint shows the last ``trail_ticks`` ticks of them.
 - ``arena/food/gNN``: food items in groups of ``FOOD_GROUP``; a group is re-logged
   only at recorded ticks where one of its items changed.
 - ``arena/transfers/delivered`` and ``.../lost``: at recorded tick t, one arrow
   (rim to rim) per distinct sender -> receiver pair among all deliveries reported
-  since the previous recorded tick, drawn between the robots' positions at t.
+  since the previous recorded tick, drawn between the robots' positions at t; a lost
+  arrow stops halfway and is drawn above the delivered ones, so a pair with both
+  outcomes in one window shows both.
 - ``arena/rays/obstacle`` and ``.../food`` (only with ``record_rays``): each ray from
   the robot's rim to the sensed distance (activation x sensor range).
-- ``fitness/robot/<id>``: each robot's fitness at the end of each of its generations;
-  ``fitness/swarm``: F_s per generation; both on the ``generation`` and ``tick`` timelines.
+- ``fitness/swarm``: F_s per generation; ``fitness/robots``: lower quartile, median and
+  upper quartile of the robots' fitness per generation (once every robot finished it);
+  ``fitness/robot/<id>``: each robot's fitness at the end of each of its generations
+  (in a view that is hidden by default); all on the ``generation`` and ``tick`` timelines.
 """
 
 from __future__ import annotations
@@ -35,6 +47,7 @@ import time
 import urllib.parse
 import uuid
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -50,8 +63,11 @@ TICK = "tick"
 GENERATION = "generation"
 
 CONFIG = "config"
+NOTES = "notes"
+LEGEND = "legend"
 WALLS = "arena/walls"
 ROBOTS = "arena/robots"
+HEADINGS = "arena/headings"
 TRAILS = "arena/trails"
 FOOD = "arena/food"
 DELIVERED = "arena/transfers/delivered"
@@ -59,25 +75,50 @@ LOST = "arena/transfers/lost"
 OBSTACLE_RAYS = "arena/rays/obstacle"
 FOOD_RAYS = "arena/rays/food"
 ROBOT_FITNESS = "fitness/robot"
+FITNESS_QUARTILES = "fitness/robots"
 SWARM_FITNESS = "fitness/swarm"
 
 DEFAULT_EVERY = 25
-"""Record one tick in 25: ~2.1-2.8 KB per recorded tick at 50 robots / 150 food / ~50 deliveries
-per tick, so a 500,000-tick run gives ~45-55 MB and costs ~2-3 us per tick (bench/recording_cost.py);
+"""Record one tick in 25: ~2-3 KB per recorded tick at 50 robots / 150 food / ~50 deliveries
+per tick, so a 500,000-tick run gives a few tens of MB (bench/recording_cost.py);
 8 frames per 200-tick listening phase."""
 FOOD_GROUP = 10
 """Food items per entity, so that one eaten item re-logs 10 positions, not all of them."""
 N_RAYS = 8
+TRAIL_RECORDED = 6
+"""Recorded ticks a trail spans by default."""
+PLAYBACK_FPS = 30.0
+"""Frames per second of the viewer's playback; one recorded tick per frame."""
 
-EVALUATING_RGBA = 0x4287F5FF
-LISTENING_RGBA = 0xF5A623FF
-_TRAIL_RGBA = 0x4287F578
-_FOOD_RGBA = 0x3CB44BFF
-_WALL_RGBA = 0xB4B4B4FF
-_DELIVERED_RGBA = 0xB450FFFF
-_LOST_RGBA = 0xFF3C3CFF
-_OBSTACLE_RAY_RGBA = 0xC8C8C860
-_FOOD_RAY_RGBA = 0x3CB44B60
+
+class Style(NamedTuple):
+    """One class of the annotation context: what it is called and how it is drawn."""
+
+    id: int
+    label: str
+    rgba: int
+
+
+EVALUATING = Style(0, "evaluating robot", 0x2F6FE4FF)
+LISTENING = Style(1, "listening robot", 0xF39C12FF)
+HEADING = Style(2, "heading", 0xFFFFFFFF)
+TRAIL = Style(3, "trail", 0x17B5B5A0)
+FOOD_STYLE = Style(4, "food", 0x2CA02CFF)
+WALL = Style(5, "wall", 0x808080FF)
+DELIVERED_STYLE = Style(6, "genome delivered", 0xA24BFFFF)
+LOST_STYLE = Style(7, "genome lost", 0xFF2020FF)
+OBSTACLE_RAY = Style(8, "obstacle ray", 0xA0A0A080)
+FOOD_RAY = Style(9, "food ray", 0x2CA02C80)
+CLASSES = (EVALUATING, LISTENING, HEADING, TRAIL, FOOD_STYLE, WALL, DELIVERED_STYLE, LOST_STYLE,
+           OBSTACLE_RAY, FOOD_RAY)
+"""The legend: every colour the arena uses, by class id (robots' class id = listening)."""
+
+LEGEND_CELL = (8.0, 2.4)
+"""Width and height of a legend cell, in the legend view's units."""
+LEGEND_TEXT_RGBA = 0x808080FF
+SWARM_RGBA = 0xD4A017FF
+QUARTILES = ("lower quartile", "median", "upper quartile")
+QUARTILE_RGBA = np.array([0x7FA7E8FF, 0x1F4FB4FF, 0x7FA7E8FF], dtype=np.uint32)
 # Line radii are negative: rerun reads them as UI points, visible whatever the arena's scale.
 
 _STRIPS_TYPE = rr.components.LineStrip2DBatch([[[0.0, 0.0], [1.0, 1.0]]]).as_arrow_array().type
@@ -103,6 +144,19 @@ def robot_fitness_entity(robot: int) -> str:
     return f"{ROBOT_FITNESS}/{robot}"
 
 
+def mirror_of(walls: np.ndarray) -> float:
+    """y_min + y_max of the walls: an arena point (x, y) is recorded as (x, mirror - y)."""
+    ys = np.asarray(walls, dtype=np.float64).reshape(-1, 4)[:, 1::2]
+    return float(ys.min() + ys.max())
+
+
+def y_up(points: np.ndarray, mirror: float) -> np.ndarray:
+    """Points (..., 2) as recorded (and back: the map is its own inverse), as float32."""
+    out = np.array(points, dtype=np.float32)
+    out[..., 1] = mirror - out[..., 1]
+    return out
+
+
 def strips_array(strips: np.ndarray) -> pa.Array:
     """(M, P, 2) points as M line strips of P points, built directly in arrow.
 
@@ -125,6 +179,12 @@ def ray_segments(positions: np.ndarray, angles: np.ndarray, activations: np.ndar
     return np.stack((start, end), axis=-2)
 
 
+def heading_segments(positions: np.ndarray, angles: np.ndarray, robot_radius: float) -> np.ndarray:
+    """(..., N, 2, 2) segments from each centre to the rim along the heading, in the same frame."""
+    tip = positions + robot_radius * np.stack((np.cos(angles), np.sin(angles)), axis=-1)
+    return np.stack((positions, tip), axis=-2)
+
+
 def transfer_arrows(origin: np.ndarray, target: np.ndarray,
                     robot_radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Arrow origins and vectors from (M, 2) senders to receivers, rim to rim unless the bodies touch."""
@@ -134,26 +194,74 @@ def transfer_arrows(origin: np.ndarray, target: np.ndarray,
     return origin + shrink * d, d * (1.0 - 2.0 * shrink)
 
 
-def default_blueprint(trail_ticks: int) -> rrb.Blueprint:
-    """Arena on the left (trails as a sliding window of ``trail_ticks``), fitness and config on the right."""
+def _whole_run() -> rrb.TimeAxis:
+    """A plot's time axis over the whole recording, whatever the time cursor."""
+    return rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                                 end=rrb.TimeRangeBoundary.infinite()),
+                        link=rrb.components.LinkAxis.Independent)
+
+
+def default_blueprint(trail_ticks: int, bounds: tuple[float, float, float, float] | None = None,
+                      every: int = DEFAULT_EVERY) -> rrb.Blueprint:
+    """Arena on the left (bounds = x0, x1, y0, y1 of the arena; trails as a sliding window of
+    ``trail_ticks``), fitness, legend, notes and config on the right; the time panel on ``tick``,
+    playing one recorded tick (``every`` ticks) per frame."""
     trail_range = rrb.VisibleTimeRanges(
         timeline=TICK,
         start=rrb.TimeRangeBoundary.cursor_relative(seq=-trail_ticks),
         end=rrb.TimeRangeBoundary.cursor_relative(),
     )
+    visual_bounds = None
+    if bounds is not None:
+        pad = 0.015 * max(bounds[1] - bounds[0], bounds[3] - bounds[2])
+        visual_bounds = rrb.VisualBounds2D(x_range=(bounds[0] - pad, bounds[1] + pad),
+                                           y_range=(bounds[2] - pad, bounds[3] + pad))
+    w, h = LEGEND_CELL
+    legend_bounds = rrb.VisualBounds2D(x_range=(-0.5 * w, 1.5 * w),
+                                       y_range=(-0.5 * h, 0.5 * h * len(CLASSES)))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="/arena", name="arena", overrides={f"/{TRAILS}": trail_range}),
+            rrb.Spatial2DView(origin="/arena", name="arena (y up)", visual_bounds=visual_bounds,
+                              overrides={f"/{TRAILS}": trail_range}),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"/{SWARM_FITNESS}", name="swarm fitness F_s"),
-                rrb.TimeSeriesView(origin=f"/{ROBOT_FITNESS}", name="robot fitness",
-                                   plot_legend=rrb.PlotLegend(visible=False)),
-                rrb.TextDocumentView(origin=f"/{CONFIG}", name="config"),
+                rrb.TimeSeriesView(origin=f"/{SWARM_FITNESS}", name="swarm fitness F_s per generation",
+                                   axis_x=_whole_run(), plot_legend=rrb.PlotLegend(visible=False)),
+                rrb.TimeSeriesView(origin=f"/{FITNESS_QUARTILES}",
+                                   name="robot fitness per generation: median (dark), quartiles (light)",
+                                   axis_x=_whole_run(), plot_legend=rrb.PlotLegend(visible=False)),
+                rrb.TimeSeriesView(origin=f"/{ROBOT_FITNESS}", name="each robot's fitness", visible=False,
+                                   axis_x=_whole_run(), plot_legend=rrb.PlotLegend(visible=False)),
+                rrb.Horizontal(
+                    rrb.Spatial2DView(origin=f"/{LEGEND}", name="legend", visual_bounds=legend_bounds),
+                    rrb.Tabs(rrb.TextDocumentView(origin=f"/{NOTES}", name="how to read"),
+                             rrb.TextDocumentView(origin=f"/{CONFIG}", name="config")),
+                ),
+                row_shares=[3, 3, 3, 4],
             ),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline=TICK),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TICK, fps=PLAYBACK_FPS, playback_speed=float(every), state="collapsed"),
     )
+
+
+def notes(mirror: float, every: int, trail_ticks: int) -> str:
+    """The 'how to read' document: what the views show and how."""
+    return "\n".join((
+        f"**Arena** (`tick` timeline; one tick in {every} recorded, playback one recorded tick per frame)",
+        "",
+        f"- drawn y up: the viewer shows y' = {mirror:g} - y, so hover coordinates read (x, {mirror:g} - y)",
+        "- discs: robots at their radius, blue evaluating, orange listening; white line: heading;"
+        " the id on hover",
+        "- arrows: genomes heard since the previous recorded tick, sender to receiver; a lost one is"
+        " red, stops halfway and lies above a delivered one of the same pair",
+        f"- trails: the last {trail_ticks} ticks; green dots: food; grey: walls",
+        "",
+        "**Fitness**: F_s (sum over the robots) and the robots' quartiles per generation, at the tick"
+        " the last robot finished it; the `generation` timeline plots them by generation. Each robot's"
+        " own series: the hidden view \"each robot's fitness\" (blueprint panel, eye icon).",
+    ))
 
 
 class Recording:
@@ -170,7 +278,7 @@ class Recording:
         before a flush; ``flush_seconds``: also flush when this much wall time has passed
         since the last flush (checked on recorded ticks only), so that a slow
         (distributed) run or a live viewer sees data promptly and a killed process loses
-        little. ``trail_ticks``: length of the trails in the default blueprint (10 * every).
+        little. ``trail_ticks``: length of the trails in the default blueprint (6 * every).
         """
         if every < 1 or chunk_rows < 1:
             raise ValueError(f"every and chunk_rows must be >= 1, got {every}, {chunk_rows}")
@@ -183,18 +291,21 @@ class Recording:
         self.record_rays = bool(record_rays)
         self.chunk_rows = int(chunk_rows)
         self.flush_seconds = float(flush_seconds)
-        self.trail_ticks = int(trail_ticks if trail_ticks is not None else 10 * self.every)
+        self.trail_ticks = int(trail_ticks if trail_ticks is not None else TRAIL_RECORDED * self.every)
+        walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+        self.mirror = mirror_of(walls)
         self._off = False  # closed, or disabled by an error: record nothing more
         self._closed = False
 
-        # one chunk of recorded ticks
+        # one chunk of recorded ticks, positions and angles as the viewer draws them (y up)
         self._ticks = np.zeros(self.chunk_rows, dtype=np.int64)
         self._pos = np.zeros((self.chunk_rows, n, 2), dtype=np.float32)
+        self._ang = np.zeros((self.chunk_rows, n), dtype=np.float32)
         self._rows = 0
         self._prev_pos: np.ndarray | None = None  # last recorded positions of the previous chunk (trails)
         self._last_listening: np.ndarray | None = None
-        self._color_ticks: list[int] = []
-        self._color_rows: list[np.ndarray] = []
+        self._class_ticks: list[int] = []
+        self._class_rows: list[np.ndarray] = []
         self._last_food = b""
         self._last_food_array = np.zeros((0, 2), dtype=np.float32)
         self._food_rows: dict[int, tuple[list[int], list[np.ndarray]]] = {}
@@ -203,12 +314,15 @@ class Recording:
         self._lost = np.zeros(n * n, dtype=bool)
         self._delivered_2d, self._lost_2d = self._delivered.reshape(n, n), self._lost.reshape(n, n)
         self._pending: tuple[list, list, list, list] = ([], [], [], [])
-        self._arrows = {DELIVERED: _Arrows(), LOST: _Arrows()}
+        self._arrows = {DELIVERED: _Arrows(1.0), LOST: _Arrows(0.5)}
         self._ray_ticks: list[int] = []
         self._ray_rows: dict[str, list[np.ndarray]] = {OBSTACLE_RAYS: [], FOOD_RAYS: []}
         # fitness: per-robot rows are many small series, flushed every ~8 generations
         self._fitness: list[tuple[int, int, int, float]] = []
+        self._series: list[list[float]] = [[] for _ in range(n)]  # each robot's fitness, in order
         self._swarm: list[tuple[int, int, float]] = []
+        self._generations = 0  # F_s values reported so far
+        self._quartiles: list[tuple[int, int, float, float, float]] = []
         self._last_flush = time.monotonic()
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -220,9 +334,11 @@ class Recording:
                 sinks.append(rr.GrpcSink(url))
             else:  # a dead gRPC sink would slow every flush and hold close() for ~15 s
                 log.warning("no rerun viewer at %s: recording to %s only", url, self.path)
-        self._rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.trail_ticks))
+        xs, ys = walls[:, 0::2], walls[:, 1::2]
+        bounds = (float(xs.min()), float(xs.max()), float(ys.min()), float(ys.max()))
+        self._rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.trail_ticks, bounds, self.every))
         self._rec.send_recording_name(self.path.parent.name)  # the run directory, in the viewer's list
-        self._log_static(config_toml, np.asarray(walls, dtype=np.float64).reshape(-1, 4))
+        self._log_static(config_toml, walls)
 
     # ----- per-tick calls (hot path) -----
 
@@ -268,12 +384,20 @@ class Recording:
     # ----- rare calls -----
 
     def generation(self, robot: int, generation: int, end_tick: int, fitness: float) -> None:
-        """A robot finished ``generation`` at ``end_tick`` with ``fitness``."""
+        """A robot finished ``generation`` at ``end_tick`` with ``fitness`` (each robot's calls in order)."""
         self._fitness.append((int(robot), int(generation), int(end_tick), float(fitness)))
+        if 0 <= robot < self.n_robots:
+            self._series[robot].append(float(fitness))
 
     def swarm_fitness(self, generation: int, value: float, tick: int) -> None:
-        """F_s of ``generation``, known at ``tick``."""
+        """F_s of ``generation``, known at ``tick`` (when every robot finished it): also the quartiles."""
         self._swarm.append((int(generation), int(tick), float(value)))
+        k, self._generations = self._generations, self._generations + 1
+        # the k-th value of every robot's series (a robot's new incarnation restarts its numbers)
+        column = [s[k] for s in self._series if len(s) > k]
+        if column:
+            q1, median, q3 = np.percentile(column, [25.0, 50.0, 75.0]).tolist()
+            self._quartiles.append((int(generation), int(tick), q1, median, q3))
 
     def flush(self, timeout_sec: float = 10.0) -> None:
         """Send everything buffered and wait until the sinks have it (e.g. at a checkpoint)."""
@@ -322,39 +446,79 @@ class Recording:
 
     def _log_static(self, config_toml: str, walls: np.ndarray) -> None:
         rec = self._rec
+        rec.log("/", rr.AnnotationContext([(c.id, c.label, c.rgba) for c in CLASSES]), static=True)
         rec.log(CONFIG, rr.TextDocument(f"```toml\n{config_toml}\n```", media_type=rr.MediaType.MARKDOWN),
                 static=True)
-        rec.log(WALLS, rr.LineStrips2D(walls.reshape(-1, 2, 2), colors=_WALL_RGBA, radii=-1.5), static=True)
+        rec.log(NOTES, rr.TextDocument(notes(self.mirror, self.every, self.trail_ticks),
+                                       media_type=rr.MediaType.MARKDOWN), static=True)
+        self._log_legend()
+        rec.log(WALLS, rr.LineStrips2D(y_up(walls.reshape(-1, 2, 2), self.mirror), class_ids=WALL.id,
+                                       radii=-1.5, show_labels=False), static=True)
         rec.log(ROBOTS, rr.Points2D.from_fields(
-            radii=[self.robot_radius], labels=[str(i) for i in range(self.n_robots)], show_labels=True,
+            radii=[self.robot_radius], labels=[str(i) for i in range(self.n_robots)], show_labels=False,
             draw_order=[30.0]), static=True)
-        rec.log(TRAILS, rr.LineStrips2D.from_fields(colors=[_TRAIL_RGBA], radii=[-1.0], draw_order=[10.0]),
-                static=True)
-        for entity, color in ((DELIVERED, _DELIVERED_RGBA), (LOST, _LOST_RGBA)):
-            rec.log(entity, rr.Arrows2D.from_fields(colors=[color], radii=[-1.0], draw_order=[40.0]),
-                    static=True)
+        rec.log(HEADINGS, rr.LineStrips2D.from_fields(class_ids=[HEADING.id], radii=[-0.75],
+                                                      show_labels=False, draw_order=[31.0]), static=True)
+        rec.log(TRAILS, rr.LineStrips2D.from_fields(class_ids=[TRAIL.id], radii=[-1.0], show_labels=False,
+                                                    draw_order=[10.0]), static=True)
+        for entity, style, order in ((DELIVERED, DELIVERED_STYLE, 40.0), (LOST, LOST_STYLE, 41.0)):
+            rec.log(entity, rr.Arrows2D.from_fields(class_ids=[style.id], radii=[-1.0], show_labels=False,
+                                                    draw_order=[order]), static=True)
         if self.record_rays:
-            for entity, color in ((OBSTACLE_RAYS, _OBSTACLE_RAY_RGBA), (FOOD_RAYS, _FOOD_RAY_RGBA)):
-                rec.log(entity, rr.LineStrips2D.from_fields(colors=[color], radii=[-0.5], draw_order=[15.0]),
-                        static=True)
-        rec.log(SWARM_FITNESS, rr.SeriesLines(names="F_s"), static=True)
+            for entity, style in ((OBSTACLE_RAYS, OBSTACLE_RAY), (FOOD_RAYS, FOOD_RAY)):
+                rays = rr.LineStrips2D.from_fields(class_ids=[style.id], radii=[-0.5], show_labels=False,
+                                                   draw_order=[15.0])
+                rec.log(entity, rays, static=True)
+        rec.log(SWARM_FITNESS, rr.SeriesLines(names="F_s", colors=SWARM_RGBA, widths=2.0), static=True)
+        rec.log(SWARM_FITNESS, rr.SeriesPoints(names="F_s", colors=SWARM_RGBA, marker_sizes=3.0), static=True)
+        rec.log(FITNESS_QUARTILES, rr.SeriesLines(names=QUARTILES, colors=QUARTILE_RGBA,
+                                                  widths=[1.0, 2.0, 1.0]), static=True)
+        rec.log(FITNESS_QUARTILES, rr.SeriesPoints(names=QUARTILES, colors=QUARTILE_RGBA,
+                                                   marker_sizes=[2.0, 3.0, 2.0]), static=True)
         for i in range(self.n_robots):
             rec.log(robot_fitness_entity(i), rr.SeriesLines(names=f"robot {i}"), static=True)
+
+    def _log_legend(self) -> None:
+        """One cell per class in a grid of two columns: a swatch drawn as the arena draws it, the name
+        under it (rerun draws a point's label under the point)."""
+        rec = self._rec
+        for i, c in enumerate(CLASSES if self.record_rays else CLASSES[:-2]):
+            x, y = LEGEND_CELL[0] * (i % 2), LEGEND_CELL[1] * (i // 2)
+            entity = f"{LEGEND}/{c.id}"
+            if c in (EVALUATING, LISTENING, FOOD_STYLE):
+                rec.log(entity, rr.Points2D([[x, y]], radii=0.6 if c != FOOD_STYLE else 0.3, class_ids=c.id,
+                                            show_labels=False), static=True)
+            elif c == HEADING:  # on a robot, as in the arena
+                rec.log(f"{entity}/robot", rr.Points2D([[x, y]], radii=0.6, class_ids=EVALUATING.id,
+                                                       show_labels=False, draw_order=30.0), static=True)
+                rec.log(entity, rr.LineStrips2D([[[x, y], [x + 0.6, y]]], class_ids=c.id, radii=-0.75,
+                                                show_labels=False, draw_order=31.0), static=True)
+            elif c in (DELIVERED_STYLE, LOST_STYLE):
+                length = 2.4 if c == DELIVERED_STYLE else 1.2
+                rec.log(entity, rr.Arrows2D(origins=[[x - 1.2, y]], vectors=[[length, 0.0]], class_ids=c.id,
+                                            radii=-1.5, show_labels=False), static=True)
+            else:
+                rec.log(entity, rr.LineStrips2D([[[x - 1.2, y], [x + 1.2, y]]], class_ids=c.id, radii=-1.5,
+                                                show_labels=False), static=True)
+            rec.log(f"{entity}/name", rr.Points2D([[x, y + 0.4]], radii=0.0, labels=c.label, show_labels=True,
+                                                  colors=LEGEND_TEXT_RGBA), static=True)
 
     def _record(self, tick: int, positions: np.ndarray, angles: np.ndarray, listening: np.ndarray,
                 food: np.ndarray | None, obstacle_rays: np.ndarray | None,
                 food_rays: np.ndarray | None) -> None:
-        k = self._rows
+        k, m = self._rows, self.mirror
         self._ticks[k] = tick
         self._pos[k] = positions
+        self._pos[k, :, 1] = m - self._pos[k, :, 1]
+        self._ang[k] = angles
         self._rows = k + 1
         if self._last_listening is None or (listening != self._last_listening).any():
             self._last_listening = np.array(listening, dtype=bool)
-            self._color_ticks.append(tick)
-            self._color_rows.append(np.where(self._last_listening, LISTENING_RGBA, EVALUATING_RGBA)
-                                    .astype(np.uint32))
+            self._class_ticks.append(tick)
+            self._class_rows.append(np.where(self._last_listening, LISTENING.id, EVALUATING.id)
+                                    .astype(np.uint16))
         if food is not None:
-            self._record_food(tick, np.asarray(food, dtype=np.float32).reshape(-1, 2))
+            self._record_food(tick, y_up(np.asarray(food).reshape(-1, 2), m))
         self._mark_pending(tick)
         for entity, pairs in ((DELIVERED, self._delivered), (LOST, self._lost)):
             codes = np.flatnonzero(pairs)
@@ -363,9 +527,9 @@ class Recording:
         if self.record_rays and (obstacle_rays is not None or food_rays is not None):
             self._ray_ticks.append(tick)
             for entity, act in ((OBSTACLE_RAYS, obstacle_rays), (FOOD_RAYS, food_rays)):
-                self._ray_rows[entity].append(np.zeros((0, 2, 2)) if act is None else ray_segments(
-                    np.asarray(positions), np.asarray(angles), np.asarray(act),
-                    self.robot_radius, self.sensor_range).reshape(-1, 2, 2))
+                self._ray_rows[entity].append(np.zeros((0, 2, 2), dtype=np.float32) if act is None else y_up(
+                    ray_segments(np.asarray(positions), np.asarray(angles), np.asarray(act),
+                                 self.robot_radius, self.sensor_range).reshape(-1, 2, 2), m))
         if self._rows == self.chunk_rows or time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush(fitness=len(self._fitness) >= 8 * self.n_robots)
 
@@ -381,23 +545,29 @@ class Recording:
             diff = (food != last).any(axis=1)
             per_group = np.logical_or.reduceat(diff, np.arange(0, len(food), FOOD_GROUP))
             changed = np.flatnonzero(per_group).tolist()
-        self._last_food, self._last_food_array = raw, food.copy()
+        self._last_food, self._last_food_array = raw, food
         for g in changed:
             if g not in self._food_rows:
                 self._food_rows[g] = ([], [])
                 self._rec.log(food_entity(g), rr.Points2D.from_fields(
-                    radii=[self.food_radius], colors=[_FOOD_RGBA], draw_order=[20.0]), static=True)
+                    radii=[self.food_radius], class_ids=[FOOD_STYLE.id], show_labels=False,
+                    draw_order=[20.0]), static=True)
             ticks, rows = self._food_rows[g]
             ticks.append(tick)
-            rows.append(self._last_food_array[g * FOOD_GROUP:(g + 1) * FOOD_GROUP])
+            rows.append(food[g * FOOD_GROUP:(g + 1) * FOOD_GROUP])
 
     def _flush(self, *, fitness: bool) -> None:
         """Send everything buffered, one chunk per entity (per-robot fitness only when asked)."""
         rec, n, k = self._rec, self.n_robots, self._rows
         if k:
             ticks, pos = self._ticks[:k].copy(), self._pos[:k]
+            index = [rr.TimeColumn(TICK, sequence=ticks)]
             points = rr.Points2D.columns(positions=pos.reshape(-1, 2)).partition(np.full(k, n))
-            rec.send_columns(ROBOTS, indexes=[rr.TimeColumn(TICK, sequence=ticks)], columns=points)
+            rec.send_columns(ROBOTS, indexes=index, columns=points)
+            # angles in the y-up frame are mirrored: -angle
+            headings = heading_segments(pos, -self._ang[:k], self.robot_radius).reshape(-1, 2, 2)
+            rec.send_columns(HEADINGS, indexes=index, columns=rr.LineStrips2D.columns(
+                strips=strips_array(headings)).partition(np.full(k, n)))
             if self._prev_pos is None:  # the very first recorded tick has no trail segment
                 seg_ticks, start, end = ticks[1:], pos[:-1], pos[1:]
             else:
@@ -412,11 +582,11 @@ class Recording:
             self._rows = 0
             # rerun keeps zero-copy views of `pos` and serialises them later: never refill it
             self._pos = np.empty_like(self._pos)
-        if self._color_ticks:
-            rec.send_columns(ROBOTS, indexes=[rr.TimeColumn(TICK, sequence=self._color_ticks)],
-                             columns=rr.Points2D.columns(colors=np.concatenate(self._color_rows))
-                             .partition([len(c) for c in self._color_rows]))
-            self._color_ticks, self._color_rows = [], []
+        if self._class_ticks:
+            rec.send_columns(ROBOTS, indexes=[rr.TimeColumn(TICK, sequence=self._class_ticks)],
+                             columns=rr.Points2D.columns(class_ids=np.concatenate(self._class_rows))
+                             .partition([len(c) for c in self._class_rows]))
+            self._class_ticks, self._class_rows = [], []
         for g, (fticks, rows) in self._food_rows.items():
             if fticks:
                 rec.send_columns(food_entity(g), indexes=[rr.TimeColumn(TICK, sequence=fticks)],
@@ -434,6 +604,9 @@ class Recording:
         if self._swarm:
             self._send_scalars(SWARM_FITNESS, np.array(self._swarm))
             self._swarm = []
+        if self._quartiles:
+            self._send_scalars(FITNESS_QUARTILES, np.array(self._quartiles))
+            self._quartiles = []
         if fitness and self._fitness:
             rows = np.array(self._fitness)
             for robot in np.unique(rows[:, 0]).astype(int).tolist():
@@ -443,17 +616,24 @@ class Recording:
         self._last_flush = time.monotonic()
 
     def _send_scalars(self, entity: str, rows: np.ndarray) -> None:
-        """Rows of (generation, tick, value) as a scalar series on both timelines."""
+        """Rows of (generation, tick, value, ...) as a scalar series (one or more values a row) on both
+        timelines."""
         indexes = [rr.TimeColumn(GENERATION, sequence=rows[:, 0].astype(np.int64)),
                    rr.TimeColumn(TICK, sequence=rows[:, 1].astype(np.int64))]
-        self._rec.send_columns(entity, indexes=indexes,
-                               columns=rr.Scalars.columns(scalars=rows[:, 2].astype(np.float64)))
+        values = rows[:, 2:].astype(np.float64)
+        columns = rr.Scalars.columns(scalars=values.reshape(-1))
+        if values.shape[1] > 1:
+            columns = columns.partition(np.full(len(values), values.shape[1]))
+        self._rec.send_columns(entity, indexes=indexes, columns=columns)
 
 
 class _Arrows:
-    """Transfer arrows of one entity, as flat pair codes per recorded tick, until the next flush."""
+    """Transfer arrows of one entity, as flat pair codes per recorded tick, until the next flush.
 
-    def __init__(self) -> None:
+    ``length``: the share of the rim-to-rim distance an arrow covers (lost ones stop halfway)."""
+
+    def __init__(self, length: float) -> None:
+        self.length = length
         self.ticks: list[int] = []
         self.rows: list[int] = []  # row of the tick in the chunk buffer (positions)
         self.codes: list[np.ndarray] = []
@@ -476,8 +656,10 @@ class _Arrows:
         origins, vectors = transfer_arrows(pos[rows, senders], pos[rows, receivers], robot_radius)
         rec.send_columns(entity, indexes=[rr.TimeColumn(TICK, sequence=self.ticks)],
                          columns=rr.Arrows2D.columns(origins=origins.astype(np.float32),
-                                                     vectors=vectors.astype(np.float32)).partition(lengths))
+                                                     vectors=(self.length * vectors).astype(np.float32))
+                         .partition(lengths))
         self.ticks, self.rows, self.codes = [], [], []
+
 
 RECORDING_FILE = "recording.rrd"
 

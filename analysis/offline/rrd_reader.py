@@ -2,6 +2,10 @@
 
 Uses ``rerun.chunk.RrdReader(...).stream()`` (rerun-sdk 0.41), which also reads a file
 without footer, such as one left by a killed process (all chunks flushed before the kill).
+
+Arena geometry is stored y-up for the viewer (y' = mirror - y, see ``rrd_writer``): ``points``
+and ``column`` return it as stored; ``robot_positions`` and ``food_at`` return the run's own
+coordinates.
 """
 
 from __future__ import annotations
@@ -47,10 +51,15 @@ class Rrd:
         col = self.column(entity, component, timeline)
         return col.times, [_vec2(row) for row in col.rows]
 
+    @property
+    def mirror(self) -> float:
+        """The arena's y_min + y_max: a point (x, y) of the run is stored as (x, mirror - y)."""
+        return R.mirror_of(np.array(self.static[R.WALLS]["LineStrips2D:strips"], dtype=np.float64))
+
     def robot_positions(self) -> tuple[np.ndarray, np.ndarray]:
-        """Recorded ticks and robot positions (T, N, 2)."""
+        """Recorded ticks and robot positions (T, N, 2), in the run's coordinates."""
         ticks, rows = self.points(R.ROBOTS)
-        return ticks, np.stack(rows) if rows else np.zeros((0, 0, 2))
+        return ticks, R.y_up(np.stack(rows), self.mirror) if rows else np.zeros((0, 0, 2))
 
     def scalars(self, entity: str, timeline: str = R.GENERATION) -> tuple[np.ndarray, np.ndarray]:
         """A scalar series: times and values."""
@@ -66,7 +75,7 @@ class Rrd:
         return self.scalars(R.robot_fitness_entity(robot))
 
     def food_at(self, tick: int) -> np.ndarray:
-        """All food positions (F, 2) at ``tick`` (latest-at over the food groups)."""
+        """All food positions (F, 2) at ``tick`` (latest-at over the food groups), in run coordinates."""
         groups = sorted(e for e in self.temporal if e.startswith(R.FOOD + "/"))
         parts = []
         for entity in groups:
@@ -74,7 +83,7 @@ class Rrd:
             i = np.searchsorted(times, tick, side="right") - 1
             if i >= 0:
                 parts.append(rows[i])
-        return np.concatenate(parts) if parts else np.zeros((0, 2))
+        return R.y_up(np.concatenate(parts), self.mirror) if parts else np.zeros((0, 2))
 
     def config_text(self) -> str:
         """The configuration document as logged."""
