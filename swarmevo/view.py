@@ -1,22 +1,41 @@
 """``swarmevo view RUN_DIR [--web]``: open a run's recording in the rerun viewer.
 
-Uses the ``rerun`` executable shipped with rerun-sdk (next to this interpreter, else on
-PATH). ``--web`` serves the web viewer over HTTP instead of opening a native window.
+Uses the ``rerun`` executable shipped with rerun-sdk. ``--web`` serves the web viewer over HTTP
+instead of opening a native window: a ``rerun --serve-web`` server (page on ``--port``, data
+over gRPC on ``--data-port``, both on ``--bind``, 127.0.0.1 unless asked) to which the
+recording is then pushed. The server is fed this way, not given the file, because
+``rerun FILE --web-viewer`` keeps a core busy once the file is read (rerun 0.41); fed by a
+client it idles.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import shutil
+import socket
 import subprocess
 import sys
+import time
+import urllib.parse
 from pathlib import Path
 
 RECORDING = "recording.rrd"
+WEB_PORT, DATA_PORT, BIND = 9090, 9876, "127.0.0.1"
+SERVER_START_S = 30.0
 
 
 def find_rerun() -> Path | None:
-    """The ``rerun`` executable next to ``sys.executable`` (the venv's bin), else the one on PATH."""
+    """The rerun binary of the installed rerun-sdk (not its Python wrapper, which would leave the
+    binary running when stopped), else ``rerun`` next to ``sys.executable``, else the one on PATH."""
+    try:
+        import rerun_cli
+
+        binary = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+        if binary.is_file():
+            return binary
+    except ImportError:
+        pass
     beside = Path(sys.executable).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
     if beside.is_file():
         return beside
@@ -24,14 +43,52 @@ def find_rerun() -> Path | None:
     return Path(found) if found else None
 
 
-def viewer_command(rerun: Path, recording: Path, *, web: bool = False, port: int | None = None) -> list[str]:
-    """The command line that opens ``recording``: natively, or (``web``) served to a browser."""
-    cmd = [str(rerun), str(recording)]
-    if web:
-        cmd.append("--web-viewer")
-        if port is not None:
-            cmd += ["--web-viewer-port", str(port)]
-    return cmd
+def viewer_command(rerun: Path, recording: Path, *, bind: str = BIND,
+                   data_port: int = DATA_PORT) -> list[str]:
+    """The command line of the native viewer on ``recording``: its own gRPC server on bind:data_port,
+    or, if a viewer already listens there, the recording handed to that one."""
+    return [str(rerun), str(recording), "--bind", bind, "--port", str(data_port)]
+
+
+def server_command(rerun: Path, *, bind: str = BIND, port: int = WEB_PORT, data_port: int = DATA_PORT,
+                   open_browser: bool = True) -> list[str]:
+    """The web viewer server: the page on bind:port, the data on bind:data_port."""
+    return [str(rerun), "--web-viewer" if open_browser else "--serve-web", "--bind", bind,
+            "--port", str(data_port), "--web-viewer-port", str(port)]
+
+
+def push_command(rerun: Path, recording: Path, *, bind: str = BIND, data_port: int = DATA_PORT) -> list[str]:
+    """Streams ``recording`` to the server listening at bind:data_port, then exits."""
+    return [str(rerun), str(recording), "--bind", bind, "--port", str(data_port)]
+
+
+def page_url(bind: str, port: int, data_port: int) -> str:
+    """The address to open in a browser: the page, told where the data is."""
+    host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+    host = f"[{host}]" if ":" in host else host
+    data = urllib.parse.quote(f"rerun+http://{host}:{data_port}/proxy", safe="")
+    return f"http://{host}:{port}/?url={data}"
+
+
+def port_problem(bind: str, port: int) -> str | None:
+    """Why ``port`` cannot be listened on at ``bind`` (in use, not allowed), or None if it can."""
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((bind, port))
+        except OSError as e:
+            return "is in use" if e.errno == errno.EADDRINUSE else f"cannot be used ({e.strerror})"
+    return None
+
+
+def listening(bind: str, port: int, timeout: float = 0.5) -> bool:
+    host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -39,28 +96,82 @@ def parse(argv: list[str]) -> argparse.Namespace:
                                 description="Open a run's recording in the rerun viewer.")
     p.add_argument("run_dir", type=Path, help="run directory holding recording.rrd")
     p.add_argument("--web", action="store_true", help="serve the web viewer instead of opening a window")
-    p.add_argument("--port", type=int, default=None,
-                   help="HTTP port of the web viewer (default: rerun's, 9090)")
+    p.add_argument("--port", type=int, default=WEB_PORT,
+                   help=f"HTTP port of the web viewer page ({WEB_PORT})")
+    p.add_argument("--data-port", type=int, default=DATA_PORT,
+                   help=f"gRPC port the viewer gets the recording from ({DATA_PORT})")
+    p.add_argument("--bind", default=BIND,
+                   help=f"address the viewer's servers listen on ({BIND}; 0.0.0.0 for every interface)")
+    p.add_argument("--no-browser", action="store_true", help="with --web: do not open a browser")
     return p.parse_args(argv)
 
 
-def main(argv: list[str]) -> int:
-    """Entry point; ``argv`` are the arguments after ``view``. Exit 2 on a missing run or recording."""
-    args = parse(argv)
-    recording = args.run_dir / RECORDING
+def _check(args: argparse.Namespace) -> str | None:
+    """What is wrong with the arguments (one line), or None."""
     if not args.run_dir.is_dir():
-        print(f"swarmevo view: no run directory {args.run_dir}", file=sys.stderr)
+        return f"no run directory {args.run_dir}"
+    if not (args.run_dir / RECORDING).is_file():
+        return f"{args.run_dir} has no {RECORDING} (was the run made with --no-record?)"
+    ports = [("--data-port", args.data_port)] + ([("--port", args.port)] if args.web else [])
+    for flag, port in ports:
+        if not 1 <= port <= 65535:
+            return f"{flag} {port} is not a port (1..65535)"
+    if not args.web:  # the native viewer hands the recording to a viewer already on --data-port
+        return None
+    if args.port == args.data_port:
+        return f"--port and --data-port are both {args.port}: they must differ"
+    for flag, port in ports:
+        problem = port_problem(args.bind, port)
+        if problem:
+            return f"port {port} ({flag}) on {args.bind} {problem}: choose another with {flag}"
+    return None
+
+
+def main(argv: list[str]) -> int:
+    """Entry point; ``argv`` are the arguments after ``view``. Exit 2 on a bad argument or a busy port."""
+    args = parse(argv)
+    problem = _check(args)
+    if problem is None and find_rerun() is None:
+        problem = "the rerun executable was not found (install rerun-sdk)"
+    if problem:
+        print(f"swarmevo view: {problem}", file=sys.stderr)
         return 2
-    if not recording.is_file():
-        print(f"swarmevo view: {args.run_dir} has no {RECORDING} (was the run made with --no-record?)",
+    rerun, recording = find_rerun(), args.run_dir / RECORDING
+    if not args.web:
+        return _wait(subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
+                                                     data_port=args.data_port)))
+    server = subprocess.Popen(server_command(rerun, bind=args.bind, port=args.port, data_port=args.data_port,
+                                             open_browser=not args.no_browser),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + SERVER_START_S
+    while not listening(args.bind, args.data_port):
+        if server.poll() is not None or time.monotonic() > deadline:
+            server.kill()
+            err = (server.communicate()[1] or "").strip().splitlines()
+            print(f"swarmevo view: the web viewer server did not start{': ' + err[-1] if err else ''}",
+                  file=sys.stderr)
+            return 1
+        time.sleep(0.05)
+    pushed = subprocess.run(push_command(rerun, recording, bind=args.bind, data_port=args.data_port),
+                            capture_output=True, text=True)
+    if pushed.returncode != 0:
+        server.kill()
+        print(f"swarmevo view: could not send {recording} to the server: {pushed.stderr.strip()}",
               file=sys.stderr)
-        return 2
-    rerun = find_rerun()
-    if rerun is None:
-        print("swarmevo view: the rerun executable was not found (install rerun-sdk)", file=sys.stderr)
-        return 2
-    cmd = viewer_command(rerun, recording, web=args.web, port=args.port)
+        return 1
+    print(f"swarmevo view: {recording} at {page_url(args.bind, args.port, args.data_port)} (Ctrl-C stops)",
+          flush=True)
+    return _wait(server)
+
+
+def _wait(proc: subprocess.Popen) -> int:
+    """Wait for the viewer or server; Ctrl-C stops it."""
     try:
-        return subprocess.call(cmd)
+        return proc.wait()
     except KeyboardInterrupt:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
         return 130
