@@ -13,12 +13,16 @@ from __future__ import annotations
 import argparse
 import errno
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.parse
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 RECORDING = "recording.rrd"
 WEB_PORT, DATA_PORT, BIND = 9090, 9876, "127.0.0.1"
@@ -128,7 +132,8 @@ def _check(args: argparse.Namespace) -> str | None:
 
 
 def main(argv: list[str]) -> int:
-    """Entry point; ``argv`` are the arguments after ``view``. Exit 2 on a bad argument or a busy port."""
+    """Entry point; ``argv`` are the arguments after ``view``. Exit 2 on a bad argument or a busy port;
+    Ctrl-C, SIGTERM or SIGHUP stop the viewer or server too (exit 130)."""
     args = parse(argv)
     problem = _check(args)
     if problem is None and find_rerun() is None:
@@ -136,42 +141,62 @@ def main(argv: list[str]) -> int:
     if problem:
         print(f"swarmevo view: {problem}", file=sys.stderr)
         return 2
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
     rerun, recording = find_rerun(), args.run_dir / RECORDING
     if not args.web:
-        return _wait(subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
-                                                     data_port=args.data_port)))
-    server = subprocess.Popen(server_command(rerun, bind=args.bind, port=args.port, data_port=args.data_port,
-                                             open_browser=not args.no_browser),
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        return _until_stopped(subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
+                                                              data_port=args.data_port)))
+    with tempfile.TemporaryFile("w+") as log:  # the server's log, read only if it fails to start
+        server = subprocess.Popen(server_command(rerun, bind=args.bind, port=args.port,
+                                                 data_port=args.data_port, open_browser=not args.no_browser),
+                                  stdout=subprocess.DEVNULL, stderr=log)
+        return _until_stopped(server, lambda: _feed(server, log, args, rerun, recording))
+
+
+def _feed(server: subprocess.Popen, log: IO[str], args: argparse.Namespace, rerun: Path,
+          recording: Path) -> bool:
+    """Wait for the server, push the recording into it; False (with a message) if either fails."""
     deadline = time.monotonic() + SERVER_START_S
     while not listening(args.bind, args.data_port):
         if server.poll() is not None or time.monotonic() > deadline:
-            server.kill()
-            err = (server.communicate()[1] or "").strip().splitlines()
-            print(f"swarmevo view: the web viewer server did not start{': ' + err[-1] if err else ''}",
+            log.seek(0)
+            lines = log.read().strip().splitlines()
+            print(f"swarmevo view: the web viewer server did not start{': ' + lines[-1] if lines else ''}",
                   file=sys.stderr)
-            return 1
+            return False
         time.sleep(0.05)
     pushed = subprocess.run(push_command(rerun, recording, bind=args.bind, data_port=args.data_port),
                             capture_output=True, text=True)
     if pushed.returncode != 0:
-        server.kill()
         print(f"swarmevo view: could not send {recording} to the server: {pushed.stderr.strip()}",
               file=sys.stderr)
-        return 1
+        return False
     print(f"swarmevo view: {recording} at {page_url(args.bind, args.port, args.data_port)} (Ctrl-C stops)",
           flush=True)
-    return _wait(server)
+    return True
 
 
-def _wait(proc: subprocess.Popen) -> int:
-    """Wait for the viewer or server; Ctrl-C stops it."""
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _until_stopped(proc: subprocess.Popen, start: Callable[[], bool] | None = None) -> int:
+    """Run ``start`` (if any), then wait for ``proc``; stop it on an interrupt or if ``start`` fails."""
     try:
+        if start is not None and not start():
+            _stop(proc)
+            return 1
         return proc.wait()
     except KeyboardInterrupt:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _stop(proc)
         return 130
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()

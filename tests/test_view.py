@@ -85,7 +85,7 @@ def test_the_native_viewer_gets_the_recording_and_loopback(tmp_path: Path,
         def __init__(self, cmd: list[str]) -> None:
             calls.append(cmd)
 
-        def wait(self) -> int:
+        def wait(self, timeout: float | None = None) -> int:
             return 0
 
     monkeypatch.setattr(view.subprocess, "Popen", Done)
@@ -115,7 +115,9 @@ LOOPBACK = "0100007F"  # 127.0.0.1 as /proc/net/tcp writes it
 
 
 @pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads listening sockets from /proc/net/tcp")
-def test_web_serves_the_page_and_data_on_loopback_only_and_ctrl_c_stops_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_web_serves_the_page_and_data_on_loopback_only_and_a_signal_stops_it(tmp_path: Path,
+                                                                             stop: int) -> None:
     out = tmp_path / "run"
     with R.Recording(out / "recording.rrd", config_toml="[run]\n", walls=np.array([[0, 0, 10, 0]]),
                      robot_radius=1.0, food_radius=1.0, n_robots=2, every=1) as rec:
@@ -130,7 +132,7 @@ def test_web_serves_the_page_and_data_on_loopback_only_and_ctrl_c_stops_it(tmp_p
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=30) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
         assert listening_addresses(port) == {LOOPBACK} and listening_addresses(data_port) == {LOOPBACK}
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         assert proc.wait(timeout=30) == 130
         deadline = time.monotonic() + 30
         while listening_addresses(port) | listening_addresses(data_port) and time.monotonic() < deadline:
