@@ -68,9 +68,8 @@ class Garbage:
             return p, 24, 1 + g  # the first row's fitness and genome
         if topic == "telemetry":
             return P.Telemetry(robot, 0, 0, tick, 1.0, robot, 0, 1).encode(), 24, 1
-        if topic == "lost":  # no floats: its last choice names robots that do not exist
-            k = int(self.rng.integers(1, 4))
-            ids = np.arange(k) + (self.n if self.rng.random() < 0.5 else 0)
+        if topic == "lost":  # no floats: its last choices stay well-formed (ids >= N: test_recorder_node)
+            ids = np.arange(int(self.rng.integers(1, 4)))
             return P.Lost(tick, ids, ids[::-1]).encode(), 0, 0
         if topic == "state":
             poses = np.zeros((self.n, 3))

@@ -1,0 +1,74 @@
+"""The recorder node's handling of what it draws (no network: a stand-in mailbox, real codecs)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from analysis.live.recorder import RecorderNode
+from comms import protocol as P
+from comms.runconfig import RunConfig
+
+N = 4
+
+
+class Mailbox:
+    """Subscriptions that are never fed: the test calls handle() itself."""
+
+    def subscribe(self, *args: object) -> None:
+        return None
+
+    watch = subscribe
+
+
+class Observer:
+    every = 10
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def world_state(self, tick: int, *args: object) -> None:
+        self.calls.append(("world", tick))
+
+    def deliveries(self, tick: int, senders, receivers, lost_senders, lost_receivers) -> None:
+        self.calls.append(("deliveries", tick, senders.tolist(), receivers.tolist(), lost_senders.tolist(),
+                           lost_receivers.tolist()))
+
+    def close(self) -> None:
+        self.calls.append(("close",))
+
+
+def node(tmp_path: Path) -> tuple[RecorderNode, Observer, P.KeyExprs]:
+    keys, observer = P.KeyExprs("t"), Observer()
+    run = RunConfig(robots=N, steps=100, task="navigation")
+    return RecorderNode(None, keys, run, Mailbox(), tmp_path, observer), observer, keys
+
+
+def state(tick: int) -> bytes:
+    return P.State(tick, np.zeros(N, dtype=np.uint8), np.zeros((N, 3)), np.zeros((0, 2))).encode()
+
+
+def test_lost_pairs_reach_the_drawing_and_bad_ones_are_counted(tmp_path: Path) -> None:
+    rec, observer, keys = node(tmp_path)
+    rec.handle("lost", keys.lost, P.Lost(9, np.array([0, 2]), np.array([1, 3])).encode(), None)
+    assert observer.calls == [("deliveries", 9, [], [], [0, 2], [1, 3])]
+    rec.handle("lost", keys.lost, P.Lost(9, np.array([N]), np.array([0])).encode(), None)  # no robot N
+    rec.handle("lost", keys.lost, P.Lost(9, np.array([0]), np.array([1])).encode()[:-1], None)
+    assert (rec.foreign, rec.malformed, rec.received["lost"]) == (1, 1, 3)
+    assert len(observer.calls) == 1
+    rec.close()
+
+
+def test_a_recorded_state_is_drawn_once_the_next_state_is_in(tmp_path: Path) -> None:
+    rec, observer, keys = node(tmp_path)
+    rec.handle("state", keys.state, state(10), None)
+    assert observer.calls == []  # the deliveries of tick 9 may still be on their way
+    rec.handle("lost", keys.lost, P.Lost(9, np.array([1]), np.array([2])).encode(), None)
+    rec.handle("state", keys.state, state(11), None)
+    assert [c[:2] for c in observer.calls] == [("deliveries", 9), ("world", 10)]
+    rec.handle("state", keys.state, state(20), None)
+    rec.handle("end", keys.end, P.encode_json(P.Kind.END, 100, {}), None)  # the last one: at END
+    assert observer.calls[-1] == ("world", 20)
+    rec.close()
+    assert observer.calls[-1] == ("close",) and observer.calls.count(("world", 20)) == 1
