@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from swarmevo import view  # noqa: E402
-from tools.browser_check import CHECK_RUN, free_port, record  # noqa: E402
+from tests.browser_check import CHECK_RUN, free_port, record  # noqa: E402
 
 TICK_S = os.sysconf("SC_CLK_TCK")
 

@@ -1,4 +1,4 @@
-"""The recording as a person sees it, in a real browser (tools/browser_check.py), and the pixel checks
+"""The recording as a person sees it, in a real browser (tests/browser_check.py), and the pixel checks
 themselves on drawn pictures (so that they can fail)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 
 from analysis.live import rrd_writer as R
 from analysis.offline import rrd_reader as rrd
-from tools import browser_check as B
+from tests import browser_check as B
 from world.arena import INTERIOR_WALLS
 
 ARENA = (600.0, 400.0)

@@ -1,8 +1,8 @@
 """The recording as a person sees it: a run served by ``swarmevo view --web``, opened in headless
 Chromium, screenshotted, and checked on its pixels.
 
-    python tools/browser_check.py --out shots/          # the small check run (as tests/test_browser.py)
-    python tools/browser_check.py --docs docs/img/      # the README's screenshot, of a default-sized run
+    python -m tests.browser_check --out shots/          # the small check run (as tests/test_browser.py)
+    python -m tests.browser_check --docs docs/img/      # the README's screenshot, of a default-sized run
 
 Chromium is driven over the DevTools protocol on a pipe (``--remote-debugging-pipe``: JSON
 messages ending in a NUL byte on file descriptors 3 and 4), with the standard library only. Its
