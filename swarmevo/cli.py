@@ -90,8 +90,7 @@ def cmd_run(argv: list[str]) -> int:
         print(f"swarmevo run: --zenoh-config: no such file {args.zenoh_config}; allowed: a zenoh "
               "JSON5 config file", file=sys.stderr)
         return 2
-    from swarmevo.launcher import RunFailed
-    from swarmevo.runner import run
+    from swarmevo.runner import RunFailed, run
 
     try:
         summary = run(config, out, progress=None if not args.quiet else False,

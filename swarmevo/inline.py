@@ -4,7 +4,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from analysis.live.rrd_writer import open_recording
 from analysis.rundir import (
     SUMMARY,
     GenerationsWriter,
@@ -50,8 +49,11 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     writer = GenerationsWriter(out / "generations.csv")
     bar = Progress(config.run.steps, "inline", progress)
     steps = config.run.steps
-    rec = open_recording(config.run, config.world, config.to_toml(), sim.world.walls, out) \
-        if config.run.record else None
+    rec = None
+    if config.run.record:  # rerun and pyarrow only when recording (~290 ms, ~70 MB to import)
+        from analysis.live.rrd_writer import open_recording
+
+        rec = open_recording(config.run, config.world, config.to_toml(), sim.world.walls, out)
     try:
         start = time.perf_counter()
         every = rec.every if rec is not None else 0

@@ -22,13 +22,10 @@ from comms import protocol as P
 from comms.session import free_port, open_session
 from swarmevo.config import Config
 from swarmevo.progress import Progress
+from swarmevo.runner import RunFailed
 
 STOP_GRACE_S = 3.0
 RECORDER_GRACE_S = 30.0
-
-
-class RunFailed(RuntimeError):
-    """A component the run cannot do without exited abnormally."""
 
 
 @dataclass

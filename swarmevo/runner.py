@@ -6,6 +6,10 @@ from typing import Any
 from swarmevo.config import Config
 
 
+class RunFailed(RuntimeError):
+    """A component the run cannot do without exited abnormally (distributed mode)."""
+
+
 def run(config: Config, out: Path, progress: bool | None = False,
         zenoh_config: Path | None = None) -> dict[str, Any]:
     """Perform one run into the run directory `out` (summary.json is written last).

@@ -271,7 +271,7 @@ def test_quick_preset_end_to_end_produces_the_report(tmp_path, capsys):
 
 @pytest.mark.parametrize(("argv", "flag"), [
     (["--tasks", "swimming"], "--tasks"),
-    (["--selections", "best,worst"], "--selections"),
+    (["--selections", "best,no-such-method"], "--selections"),
     (["--runs", "0"], "--runs"),
     (["--robots", "10,-3"], "--robots"),
     (["--loss", "0,1.5"], "--loss"),
@@ -284,8 +284,9 @@ def test_quick_preset_end_to_end_produces_the_report(tmp_path, capsys):
 ])
 def test_bad_arguments_exit_2_naming_the_flag(tmp_path, capsys, argv, flag):
     out = tmp_path / "never"
+    tiny = ["--preset", "quick", "--runs", "1", "--steps", "50", "--robots", "2"]  # if not refused
     with pytest.raises(SystemExit) as exit_:
-        main([*argv, "--out", str(out)])
+        main([*tiny, *argv, "--out", str(out)])
     assert exit_.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and flag in err
@@ -301,7 +302,8 @@ def test_bad_arguments_exit_2_naming_the_flag(tmp_path, capsys, argv, flag):
 ])
 def test_bad_vary_levels_exit_2_naming_the_key(tmp_path, capsys, vary, named):
     out = tmp_path / "never"
-    assert main(["--preset", "quick", "--vary", vary, "--out", str(out)]) == 2
+    assert main(["--preset", "quick", "--runs", "1", "--steps", "50", "--robots", "2",
+                 "--vary", vary, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and named in err
     assert not out.exists()
@@ -309,10 +311,11 @@ def test_bad_vary_levels_exit_2_naming_the_key(tmp_path, capsys, vary, named):
 
 def test_vary_twice_and_malformed_vary_are_refused(tmp_path, capsys):
     out = tmp_path / "never"
-    assert main(["--vary", "comms.loss=0", "--loss", "0.5", "--out", str(out)]) == 2
+    tiny = ["--preset", "quick", "--runs", "1", "--steps", "50", "--robots", "2"]  # if not refused
+    assert main([*tiny, "--vary", "comms.loss=0", "--loss", "0.5", "--out", str(out)]) == 2
     assert "comms.loss" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_:
-        main(["--vary", "comms.range", "--out", str(out)])
+        main(["--preset", "quick", "--runs", "1", "--vary", "comms.range", "--out", str(out)])
     assert exit_.value.code == 2 and "--vary" in capsys.readouterr().err
     assert not out.exists()
 
