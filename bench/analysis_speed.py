@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.offline.report import analyze
+from analysis.rundir import GENERATION_COLUMNS
 
 TASKS = ("navigation", "foraging")
 SELECTIONS = ("best", "rank", "tournament", "random")
@@ -25,7 +26,8 @@ SELECTIONS = ("best", "rank", "tournament", "random")
 
 def write_synthetic_run(path: Path, task: str, selection: str, loss: float, seed: int,
                         generations: int, rng: np.random.Generator) -> None:
-    """A run directory as the runner leaves it (config.toml, summary.json), with a made-up F_s."""
+    """A run directory as the runner leaves it (config.toml, summary.json, generations.csv of
+    50 robots), with a made-up F_s and made-up selections."""
     path.mkdir(parents=True)
     pressure = {"best": 1.0, "rank": 0.8, "tournament": 0.6, "random": 0.1}[selection]
     g = np.arange(generations - int(rng.integers(0, 3)))
@@ -34,6 +36,14 @@ def write_synthetic_run(path: Path, task: str, selection: str, loss: float, seed
         f'[run]\nmode = "inline"\ntask = "{task}"\nselection = "{selection}"\n'
         f"robots = 50\nsteps = 500000\nseed = {seed}\n\n[robot]\nsigma = 0.5\n\n"
         f"[comms]\nrange = 80.0\nloss = {loss}\nlatency = 0\n")
+    robots = np.tile(np.arange(50), g.size)
+    gens = np.repeat(g, 50)
+    heard = rng.integers(1, 7, robots.size)
+    rows = np.column_stack([robots, gens, gens * 2000, gens * 2000 + 1999,
+                            rng.integers(0, 30, robots.size), robots, heard,
+                            rng.integers(1, heard + 1)])
+    np.savetxt(path / "generations.csv", rows, fmt="%d", delimiter=",",
+               header=",".join(GENERATION_COLUMNS), comments="")
     (path / "summary.json").write_text(json.dumps({
         "mode": "inline", "ticks": 500000, "wall_s": 30.0, "ticks_per_s": 16000.0,
         "swarm_fitness": np.maximum(fitness, 0).tolist(),

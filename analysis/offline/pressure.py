@@ -28,10 +28,13 @@ COLUMNS = ("robot", "generation", "parent", "heard", "chosen_rank")
 
 def read_selections(path: Path, horizon: int | None = None) -> np.ndarray | None:
     """(robot, generation, parent, heard, chosen_rank) rows of a generations.csv, generations
-    below `horizon` only (all when None); None for records without those columns (runs made
-    before chosen_rank was recorded)."""
-    with open(path) as f:
-        header = f.readline().strip().split(",")
+    below `horizon` only (all when None); None without a generations.csv or without those
+    columns (runs made before chosen_rank was recorded)."""
+    try:
+        with open(path) as f:
+            header = f.readline().strip().split(",")
+    except FileNotFoundError:
+        return None
     if not set(COLUMNS) <= set(header):
         return None
     rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.int64,
