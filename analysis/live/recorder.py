@@ -26,7 +26,7 @@ from analysis.rundir import (
     finish_run,
     write_json_atomic,
 )
-from comms import auth, runfile
+from comms import auth, runfile, tasks
 from comms import protocol as P
 from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, router_lost
@@ -45,7 +45,7 @@ class RecorderNode:
         self.steps = run.steps
         self.lockstep = run.lockstep
         self.observer = observer
-        self.foraging = run.task == "foraging"
+        self.foraging = tasks.task(run.task).food
         self.incarnations = run.restart_robots
         columns = GENERATION_COLUMNS + (("incarnation",) if self.incarnations else ())
         self.writer = GenerationsWriter(self.out / "generations.csv", columns)

@@ -54,6 +54,10 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from comms.runconfig import RunConfig
+from comms.tasks import N_RAYS
+from world.config import WorldConfig
+
 log = logging.getLogger(__name__)
 
 DEFAULT_LIVE_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -78,13 +82,12 @@ ROBOT_FITNESS = "fitness/robot"
 FITNESS_QUARTILES = "fitness/robots"
 SWARM_FITNESS = "fitness/swarm"
 
-DEFAULT_EVERY = 25
-"""Record one tick in 25: ~2-3 KB per recorded tick at 50 robots / 150 food / ~50 deliveries
-per tick, so a 500,000-tick run gives a few tens of MB (bench/recording_cost.py);
+DEFAULT_EVERY = RunConfig.record_every
+"""run.record_every's default, 25: ~2-3 KB per recorded tick at 50 robots / 150 food / ~50
+deliveries per tick, so a 500,000-tick run gives a few tens of MB (bench/recording_cost.py);
 8 frames per 200-tick listening phase."""
 FOOD_GROUP = 10
 """Food items per entity, so that one eaten item re-logs 10 positions, not all of them."""
-N_RAYS = 8
 TRAIL_RECORDED = 6
 """Recorded ticks a trail spans by default."""
 PLAYBACK_FPS = 30.0
@@ -269,7 +272,8 @@ class Recording:
 
     def __init__(self, path: Path, *, config_toml: str, walls: np.ndarray, robot_radius: float,
                  food_radius: float, n_robots: int, every: int = DEFAULT_EVERY,
-                 record_rays: bool = False, sensor_range: float = 64.0, live: bool = False,
+                 record_rays: bool = False, sensor_range: float = WorldConfig.sensor_range,
+                 live: bool = False,
                  live_url: str | None = None, application_id: str = "swarmevo",
                  chunk_rows: int = 512, flush_seconds: float = 2.0, trail_ticks: int | None = None) -> None:
         """Open ``path`` for writing and, with ``live``, also stream to a running viewer at ``live_url``.
