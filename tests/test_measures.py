@@ -7,6 +7,7 @@ from analysis.offline.measures import (
     above_target,
     average_accumulated,
     fixed_budget,
+    initial_level,
     run_measures,
     target,
     time_to_target,
@@ -72,7 +73,14 @@ def test_run_measures_of_runs_against_a_shared_target():
     weak = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 7.0, 6.0]
     f_t = target([strong, weak])
     assert f_t == pytest.approx(8.0)
+    # G = 10: the f_c window starts at 9 (one generation), so f_0 is F_s(0)
     assert run_measures(strong, f_t) == pytest.approx(
-        {"f_c": 10.0, "f_b": 10.0, "g_f": 2, "f_a": 8 * 2.0})
+        {"f_c": 10.0, "f_b": 10.0, "g_f": 2, "f_a": 8 * 2.0, "f_0": 0.0, "reached": True})
     assert run_measures(weak, f_t) == pytest.approx(
-        {"f_c": 6.0, "f_b": 6.0, "g_f": 9, "f_a": 0.0})
+        {"f_c": 6.0, "f_b": 6.0, "g_f": 9, "f_a": 0.0, "f_0": 0.0, "reached": False})
+
+
+def test_initial_level_spans_as_many_generations_as_the_fc_window():
+    series = np.arange(250, dtype=float)  # window 230..249: 20 generations; f_0 = mean of 0..19
+    assert initial_level(series) == pytest.approx(9.5)
+    assert initial_level([4.0]) == 4.0

@@ -76,12 +76,27 @@ def above_target(swarm_fitness: Sequence[float] | np.ndarray, f_t: float) -> flo
     return float(np.maximum(series - f_t, 0.0).sum())
 
 
+def initial_level(swarm_fitness: Sequence[float] | np.ndarray) -> float:
+    """f_0: mean F_s over the first generations, as many as the f_c window holds; not one of
+    the study's measures: f_c - f_0 says whether, and how much, a run learned."""
+    series = _series(swarm_fitness)
+    return float(series[:series.size - window_start(series.size)].mean())
+
+
+def reached(swarm_fitness: Sequence[float] | np.ndarray, f_t: float) -> bool:
+    """Whether F_s reaches the target in some generation (g_f is then a real first time)."""
+    return bool((_series(swarm_fitness) >= f_t).any())
+
+
 def run_measures(swarm_fitness: Sequence[float] | np.ndarray, f_t: float) -> dict[str, float]:
-    """All four measures of one run against its task's target, keyed as in MEASURES."""
+    """The four measures of one run against its condition's target, keyed as in MEASURES, with
+    f_0 and whether the target is reached beside them."""
     return {
         "f_c": average_accumulated(swarm_fitness),
         "f_b": fixed_budget(swarm_fitness),
         "g_f": time_to_target(swarm_fitness, f_t),
         "f_a": above_target(swarm_fitness, f_t),
+        "f_0": initial_level(swarm_fitness),
+        "reached": reached(swarm_fitness, f_t),
     }
 

@@ -33,7 +33,8 @@ BASE_KEYS = {"task": "run.task", "robots": "run.robots", "steps": "run.steps", "
 """The columns every condition has, and the config keys they come from."""
 NOT_CONDITIONS = {"run.seed", "run.selection", *NEUTRAL_KEYS}
 """Keys that never make two runs incomparable."""
-RUN_COLUMNS = ("selection", "seed", "run", "generations", "horizon", "f_t", *MEASURES)
+RUN_COLUMNS = ("selection", "seed", "run", "generations", "horizon", "f_t", *MEASURES, "f_0",
+               "reached")
 TEST_COLUMNS = ("measure", "selection_a", "selection_b", "n_a", "n_b", "U", "A12", "p_value",
                 "p_method", "p_holm", "significant")
 PRESSURE_COLUMNS = ("selection", "selections", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
@@ -243,6 +244,8 @@ def _method_notes(keys: tuple[str, ...], horizon: int | None) -> list[str]:
         "method, within the horizon; it is never pooled across conditions. g_f is the first "
         "generation with F_s >= f_t, or G - 1 if the run never reaches it; "
         "f_a = sum over g of max(0, F_s(g) - f_t).",
+        "- Beside the study's four measures: f_0, the mean F_s over as many first generations as "
+        "the f_c window holds (f_c > f_0: the run learned), and how many runs reach f_t at all.",
         "- Median curves: median and inter-quartile band over a method's runs, per generation, "
         "up to the horizon.",
         "- Tests: two-sided Mann-Whitney U (scipy.stats.mannwhitneyu) for every pair of selection "
@@ -264,9 +267,11 @@ def _condition_section(c: Condition, keys, members, tests, press, figure_names) 
              f"{len(members)} runs; generations per run {min(generations)} to {max(generations)}, "
              f"cut to the horizon G = {c.horizon}; target f_t = {c.f_t:.4g}.", "",
              "Measures, median [Q1, Q3]:", ""]
-    lines += _table(["selection", "runs", *MEASURES], [
+    lines += _table(["selection", "runs", *MEASURES, "f_0", "reach f_t", "f_c > f_0"], [
         [s, sum(r["selection"] == s for r in members),
-         *(_quartiles([r[m] for r in members if r["selection"] == s]) for m in MEASURES)]
+         *(_quartiles([r[m] for r in members if r["selection"] == s]) for m in (*MEASURES, "f_0")),
+         sum(r["reached"] for r in members if r["selection"] == s),
+         sum(r["f_c"] > r["f_0"] for r in members if r["selection"] == s)]
         for s in selections])
     lines += [f"Mann-Whitney U tests, two-sided p (A12 of the first method) per pair and measure; "
               f"**n.s.** = not significant at p < {ALPHA:g}:", ""]
