@@ -56,23 +56,24 @@ class SwarmFitness:
     def __init__(self, n_robots: int) -> None:
         self.n = n_robots
         self._by_robot: list[list[float]] = [[] for _ in range(n_robots)]
+        self._life = [0] * n_robots
+        self._offset = [0] * n_robots
 
-    def add(self, robot: int, generation: int, fitness: float, incarnation: int = 0) -> None:
-        """A restarted robot (a higher incarnation) starts again at generation 0; its series
-        goes on where the previous incarnation's ended."""
+    def add(self, robot: int, generation: int, fitness: float, lives: bool = False) -> int:
+        """One robot's next generation; returns its life (0 for its first). With `lives` (a run
+        that restarts robots), a robot whose generation numbering starts again at 0 has begun
+        a new life (a restarted process: incarnation), whose series goes on where the previous
+        life's ended. ValueError if the row does not continue the robot's series."""
         series = self._by_robot[robot]
-        if not hasattr(self, "_incarnation"):
-            self._incarnation = [0] * self.n
-            self._offset = [0] * self.n
-        if incarnation > self._incarnation[robot]:
-            self._incarnation[robot] = incarnation
+        done = len(series) - self._offset[robot]
+        if lives and generation == 0 and done > 0:
+            self._life[robot] += 1
             self._offset[robot] = len(series)
-        elif incarnation < self._incarnation[robot]:
-            raise ValueError(f"robot {robot}: incarnation {incarnation} after a later one")
-        if generation != len(series) - self._offset[robot]:
-            raise ValueError(f"robot {robot}: generation {generation} after "
-                             f"{len(series) - self._offset[robot]}")
+            done = 0
+        if generation != done:
+            raise ValueError(f"robot {robot}: generation {generation} after {done - 1}")
         series.append(fitness)
+        return self._life[robot]
 
     @property
     def complete(self) -> int:

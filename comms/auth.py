@@ -1,4 +1,8 @@
-"""Who may speak for a robot.
+"""Per-message tags: who made a message, checked end to end (optional: run.message_tags).
+
+zenoh's access control in the run's router (comms/access.py) already lets no session put on
+another robot's keys; these tags are for a run whose messages may reach it through routers it
+does not control (docs/protocol.md §1.5).
 
 Every message a robot publishes (ACT, BROADCAST, TELEMETRY), and the world's STATE (tagged with
 world key = BLAKE2b(b"world", key=run secret, digest_size=32)), carries, as its zenoh attachment, a
@@ -8,8 +12,7 @@ pass, about half the cost of HMAC-SHA256 (0.8 vs 1.8 us here), on a robot's ever
 The launcher makes the run secret, gives it to the world, the broker and the recorder, and gives
 each robot process only the keys of the robots it hosts (a 0600 file named by --secret-file).
 A message on robot/<id>/... from any other session (no tag, or a wrong one) is rejected and
-counted as foreign. Without --secret-file a node neither signs nor checks (run.authenticate =
-false, or a hand-started run on a trusted network).
+counted as foreign. Without --secret-file a node neither signs nor checks.
 """
 
 import hashlib

@@ -55,6 +55,7 @@ class RunConfig:
     start_timeout_s: float = field(default=120.0, metadata={"min": 1.0, "max": 3600.0})
     restart_robots: bool = False
     authenticate: bool = True
+    message_tags: bool = False
     record: bool = True
     record_every: int = field(default=25, metadata={"min": 1, "max": 10**9})
     record_rays: bool = False

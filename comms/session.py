@@ -1,7 +1,9 @@
-"""Zenoh session setup, secure by default: loopback only, no scouting, explicit endpoints.
+"""Zenoh session setup, secure by default: loopback only, no scouting, explicit endpoints, and
+(when the run authenticates) zenoh's user/password login and access control (comms/access.py).
 
-Nodes are clients of the run's router; only the router listens, on 127.0.0.1 unless the user
-passes a zenoh config file of their own (which then decides endpoints, scouting, TLS, ACLs).
+Nodes are clients of the run's router; only the router listens, on 127.0.0.1 unless asked
+otherwise. A zenoh config file of the user's own is the base instead of the built-in settings
+(TLS, scouting, buffers); mode, endpoints, credentials and access control are set over it.
 """
 
 import ctypes
@@ -12,10 +14,12 @@ import socket
 import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from comms import auth
+from comms.access import Credential
 
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -42,11 +46,20 @@ DATA_QUEUE_BATCHES = 16
 
 
 def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[str] | tuple = (),
-           config_file: Path | None = None) -> zenoh.Config:
+           config_file: Path | None = None, credential: Credential | None = None,
+           users: Path | None = None, access_control: dict | None = None) -> zenoh.Config:
     """A zenoh Config; without config_file: multicast and gossip scouting off, 16 KiB batches,
-    16 of them queued."""
+    16 of them queued. credential: the user/password this session logs in with; users (a
+    router): the credential file of everyone allowed in, access_control: what each may do."""
     conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
+    if credential is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(credential.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(credential.password))
+    if users is not None:
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
+    if access_control is not None:
+        conf.insert_json5("access_control", json.dumps(access_control))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if listen or mode != "router":
@@ -62,11 +75,12 @@ def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[s
 
 def open_session(mode: str = "client", connect: list[str] | tuple = (),
                  listen: list[str] | tuple = (), config_file: Path | None = None,
-                 bounded_output: bool = False) -> zenoh.Session:
+                 bounded_output: bool = False, **security: Any) -> zenoh.Session:
     """bounded_output: the process only ever puts a small burst per message it receives (see
-    SHARED_THREAD); it then runs zenoh on one thread. The first session a process opens decides."""
+    SHARED_THREAD); it then runs zenoh on one thread. The first session a process opens decides.
+    security: credential, users, access_control, as for `config`."""
     zenoh.try_init_log_from_env()
-    conf = config(mode, connect, listen, config_file)
+    conf = config(mode, connect, listen, config_file, **security)
     if "ZENOH_RUNTIME" in os.environ:
         return zenoh.open(conf)
     # zenoh reads it once, when the process first opens a session; the environment children

@@ -50,9 +50,19 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--robots-per-process", type=int, metavar="K")
     p.add_argument("--broker-in", choices=BROKER_HOSTS)
     p.add_argument("--restart-robots", action="store_true",
-                   help="start a robot process again when it dies (a new incarnation)")
+                   help="start a robot process again when it dies, and admit a robot that comes "
+                        "back after a loss, each as a new life (incarnation); without it such a "
+                        "robot is refused")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE.json5",
-                   help="a zenoh config for every session (endpoints, TLS, access control)")
+                   help="a zenoh config file every session starts from (TLS, buffers); the "
+                        "launcher still sets mode, endpoints, credentials and access control")
+    p.add_argument("--listen", metavar="ENDPOINT",
+                   help="where the run's router listens (default tcp/127.0.0.1:<a free port>), "
+                        "e.g. tls/0.0.0.0:7447 for robots on other hosts")
+    p.add_argument("--external-robots", metavar="IDS",
+                   help="robot processes you start yourself, e.g. 3,6-7 (each item one process): "
+                        "their command lines (endpoint, run id, credential file) are printed and "
+                        "written to logs/external.txt; the world waits for them as for any robot")
     return p
 
 
@@ -92,9 +102,24 @@ def cmd_run(argv: list[str]) -> int:
         return 2
     from swarmevo.runner import RunFailed, run
 
+    external = []
+    if args.external_robots is not None:
+        try:
+            if config.run.mode != "distributed":
+                raise ValueError("--external-robots: allowed with run.mode = distributed only")
+            from swarmevo.launcher import external_groups
+
+            external = external_groups(args.external_robots, config.run.robots)
+        except ValueError as e:
+            print(f"swarmevo run: {e}", file=sys.stderr)
+            return 2
+    if args.listen is not None and not _endpoint(args.listen):
+        print(f"swarmevo run: --listen {args.listen!r}: allowed: a zenoh endpoint "
+              "PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447", file=sys.stderr)
+        return 2
     try:
         summary = run(config, out, progress=None if not args.quiet else False,
-                      zenoh_config=args.zenoh_config)
+                      zenoh_config=args.zenoh_config, external=external, listen=args.listen)
     except RunFailed as e:
         print(f"swarmevo run: {e}", file=sys.stderr)
         return 1
@@ -107,6 +132,12 @@ def cmd_run(argv: list[str]) -> int:
           f"({summary['ticks_per_s']:,.0f} ticks/s), {summary['generations_complete']} "
           f"generations complete, last F_s {last}")
     return 0 if summary.get("ok", True) else 1
+
+
+def _endpoint(text: str) -> bool:
+    proto, sep, address = text.partition("/")
+    host, colon, port = address.rpartition(":")
+    return bool(proto.isalpha() and sep and host and colon and port.split("#")[0].isdigit())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@ and stops them all on completion, Ctrl-C, SIGTERM or a failed component."""
 
 import os
 import secrets
+import shlex
 import shutil
 import signal
 import socket
@@ -17,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.rundir import RECORDS, finish_run, read_json, start_run, write_text_atomic
-from comms import auth
+from comms import access, auth
 from comms import protocol as P
 from comms.session import free_port, open_session
 from swarmevo.config import Config
@@ -40,7 +41,7 @@ class Child:
 
 @dataclass
 class Launch:
-    """The processes of one distributed run."""
+    """The processes of one distributed run, and the credentials of its nodes."""
 
     config: Config
     out: Path
@@ -51,17 +52,45 @@ class Launch:
     run_secret: bytes = field(default_factory=auth.new_secret)
     children: list[Child] = field(default_factory=list)
     restarts: dict[str, int] = field(default_factory=dict)
+    credentials: dict[str, access.Credential] = field(default_factory=dict)
+    external: list[tuple[int, int]] = field(default_factory=list)
 
-    def spawn(self, role: str, name: str, module: str, endpoint: str, *extra: str) -> Child:
-        log = self.out / "logs" / f"{name}.log"
+    @property
+    def users_file(self) -> Path:
+        """The router's credential file: every node's user:password (comms/access.py)."""
+        return self.secrets_dir / "users.txt"
+
+    def admit(self, users: list[str]) -> None:
+        """Make a credential for each of `users` (world, broker, recorder, launcher,
+        robots-<a>-<b>), each in its own 0600 file, and the router's file of them all."""
+        for user in users:
+            c = self.credentials[user] = access.new_credential(user)
+            access.write_credentials(self.credential_file(user), [c])
+        access.write_credentials(self.users_file, self.credentials.values())
+
+    def credential_file(self, user: str) -> Path:
+        return self.secrets_dir / f"{user}.txt"
+
+    def command(self, role: str, module: str, endpoint: str, *extra: str,
+                listen: bool = False) -> list[str]:
+        """The command line of one node; `listen`: it is the run's router, at `endpoint`."""
         cmd = [sys.executable, "-m", module, "--config", str(self.out / "config.toml"),
-               "--run-id", self.run_id, *(["--connect", endpoint] if endpoint else []), *extra]
+               "--run-id", self.run_id, "--listen" if listen else "--connect", endpoint, *extra]
         if self.zenoh_config:
             cmd += ["--zenoh-config", str(self.zenoh_config)]
-        if self.secrets_dir is not None:
+        if self.config.run.authenticate:
+            user = role if role != "robot" else access.robots_user(*_ids(extra))
+            cmd += ["--credentials", str(self.users_file if listen else self.credential_file(user))]
+        if self.config.run.message_tags:
             cmd += ["--secret-file", str(self.secret_file(role, extra))]
+        return cmd
+
+    def spawn(self, role: str, name: str, module: str, endpoint: str, *extra: str,
+              listen: bool = False) -> Child:
+        log = self.out / "logs" / f"{name}.log"
+        cmd = self.command(role, module, endpoint, *extra, listen=listen)
         with open(self.out / "logs" / "commands.txt", "a", encoding="utf-8") as f:
-            f.write(" ".join(cmd) + "\n")
+            f.write(shlex.join(cmd) + "\n")
         with open(log, "wb") as f:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
                                     start_new_session=True)
@@ -76,10 +105,9 @@ class Launch:
             if not path.exists():
                 auth.write_secret_file(path, run_secret=self.run_secret)
             return path
-        ids = extra[extra.index("--ids") + 1]
-        first, last = (int(x) for x in ids.split("-"))
+        first, last = _ids(extra)
         return auth.write_secret_file(
-            self.secrets_dir / f"robots-{ids}.json",
+            self.secrets_dir / f"robots-{first}-{last}.json",
             robots={i: auth.robot_key(self.run_secret, i) for i in range(first, last + 1)})
 
     def poll(self) -> None:
@@ -115,22 +143,64 @@ class Launch:
         self.poll()
 
 
-def robot_groups(n: int, per_process: int) -> list[tuple[int, int]]:
-    return [(a, min(a + per_process, n) - 1) for a in range(0, n, per_process)]
+def robot_groups(n: int, per_process: int, external: list[tuple[int, int]] = ()
+                 ) -> list[tuple[int, int]]:
+    """The (first, last) robots of each robot process the launcher starts: `per_process`
+    consecutive robots each, split where an external robot (started by someone else) is."""
+    outside = {i for a, b in external for i in range(a, b + 1)}
+    groups = []
+    for a in range(0, n, per_process):
+        run: list[int] = []
+        for i in range(a, min(a + per_process, n)):
+            if i in outside:
+                if run:
+                    groups.append((run[0], run[-1]))
+                run = []
+            else:
+                run.append(i)
+        if run:
+            groups.append((run[0], run[-1]))
+    return groups
+
+
+def external_groups(text: str, n: int) -> list[tuple[int, int]]:
+    """'3,6-7' -> [(3, 3), (6, 7)]: each item one robot process started from outside.
+    ValueError naming what is allowed otherwise."""
+    allowed = f"allowed: ids or ranges a-b within 0..{n - 1}, comma-separated, not overlapping"
+    groups: list[tuple[int, int]] = []
+    for part in text.split(","):
+        a, sep, b = part.strip().partition("-")
+        if not a.isdigit() or (sep and not b.isdigit()):
+            raise ValueError(f"--external-robots {text!r}: {allowed}")
+        first, last = int(a), int(b) if sep else int(a)
+        if not first <= last < n or any(first <= y and x <= last for x, y in groups):
+            raise ValueError(f"--external-robots {text!r}: {allowed}")
+        groups.append((first, last))
+    return sorted(groups)
 
 
 def run_distributed(config: Config, out: Path, progress: bool | None = None,
-                    zenoh_config: Path | None = None) -> dict[str, Any]:
-    """Run `config` as separate processes on loopback and collect the run directory."""
+                    zenoh_config: Path | None = None, external: list[tuple[int, int]] = (),
+                    listen: str | None = None) -> dict[str, Any]:
+    """Run `config` as separate processes and collect the run directory. The run's router
+    listens at `listen` (default: a free port on 127.0.0.1). `external`: the (first, last)
+    robots of robot processes the launcher does not start; it prints what each needs (and
+    writes it to logs/external.txt) and the world waits for them as for any robot."""
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     start_run(out)
     write_text_atomic(out / "config.toml", config.to_toml())
-    launch = Launch(config, out, zenoh_config=zenoh_config, secrets_dir=Path(
-        tempfile.mkdtemp(prefix="swarmevo-keys-")) if config.run.authenticate else None)
     run = config.run
-    endpoint = launch.endpoint = f"tcp/127.0.0.1:{free_port()}"
+    secure = run.authenticate or run.message_tags
+    launch = Launch(config, out, zenoh_config=zenoh_config, secrets_dir=Path(
+        tempfile.mkdtemp(prefix="swarmevo-keys-")) if secure else None, external=list(external))
+    endpoint = launch.endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
     keys = P.KeyExprs(launch.run_id)
+    groups = robot_groups(run.robots, run.robots_per_process, external)
+    if run.authenticate:
+        launch.admit(["recorder", "launcher" if run.router_in == "world" else "world"]
+                     + (["broker"] if run.broker_in == "separate" else [])
+                     + [access.robots_user(a, b) for a, b in sorted([*groups, *external])])
     latest: dict[str, Any] = {}
 
     def on_progress(sample) -> None:
@@ -150,19 +220,22 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     world_module = "world" if run.broker_in == "separate" else "swarmevo.host_world"
     try:
         if run.router_in == "world":
-            world = launch.spawn("world", "world", world_module, "", "--listen", endpoint)
+            world = launch.spawn("world", "world", world_module, endpoint, listen=True)
             _wait_listening(endpoint, world)
-            session = open_session("client", [endpoint], config_file=zenoh_config)
+            session = open_session("client", [endpoint], config_file=zenoh_config,
+                                   **_launcher_security(launch))
         else:
-            session = open_session("router", listen=[endpoint], config_file=zenoh_config)
+            session = open_session("router", listen=[endpoint], config_file=zenoh_config,
+                                   **_launcher_security(launch))
         session.declare_subscriber(keys.progress, on_progress)
         launch.spawn("recorder", "recorder", "analysis.live.recorder", endpoint, "--out", str(out))
         if run.broker_in == "separate":
             launch.spawn("broker", "broker", "comms.broker_node", endpoint)
-        for a, b in robot_groups(run.robots, run.robots_per_process):
+        for a, b in groups:
             launch.spawn("robot", f"robots-{a}-{b}", "robot", endpoint, "--ids", f"{a}-{b}")
         if run.router_in != "world":
             launch.spawn("world", "world", world_module, endpoint)
+        _announce_external(launch, external)
         failure = _supervise(launch, bar, latest)
     except KeyboardInterrupt:
         failure = "interrupted"
@@ -182,9 +255,35 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     return summary
 
 
+def _launcher_security(launch: Launch) -> dict[str, Any]:
+    """open_session's security arguments for the launcher's own session: its credential, or,
+    as the run's router, every node's and their access control."""
+    run = launch.config.run
+    if not run.authenticate:
+        return {}
+    if run.router_in == "world":
+        return {"credential": launch.credentials["launcher"]}
+    return {"users": launch.users_file, "access_control": access.access_control(
+        P.KeyExprs(launch.run_id), launch.credentials, run.robots,
+        broker_in_world=run.broker_in == "world", record=run.record)}
+
+
+def _announce_external(launch: Launch, external: list[tuple[int, int]]) -> None:
+    """Print, and write to logs/external.txt, the command line of each external robot process:
+    endpoint, run id and credential file included."""
+    if not external:
+        return
+    lines = [shlex.join(launch.command("robot", "robot", launch.endpoint, "--ids", f"{a}-{b}"))
+             for a, b in external]
+    write_text_atomic(launch.out / "logs" / "external.txt", "".join(ln + "\n" for ln in lines))
+    print(f"external robots: start each of these (also in {launch.out / 'logs' / 'external.txt'}):",
+          *lines, sep="\n", flush=True)
+
+
 def _wait_listening(endpoint: str, world: Child, timeout: float = 60.0) -> None:
     """Until the world's router accepts TCP connections (or the world dies)."""
-    host, port = endpoint.removeprefix("tcp/").rsplit(":", 1)
+    host, port = endpoint.split("/", 1)[1].split("#", 1)[0].rsplit(":", 1)
+    host = host.strip("[]")
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if world.proc.poll() is not None:
@@ -195,6 +294,12 @@ def _wait_listening(endpoint: str, world: Child, timeout: float = 60.0) -> None:
         except OSError:
             time.sleep(0.05)
     raise RunFailed(f"the world's router did not listen on {endpoint} within {timeout} s")
+
+
+def _ids(extra: tuple[str, ...]) -> tuple[int, int]:
+    """(first, last) of a robot node's --ids a-b."""
+    first, last = extra[extra.index("--ids") + 1].split("-")
+    return int(first), int(last)
 
 
 def _raise_interrupt(*_: Any) -> None:
@@ -255,6 +360,7 @@ def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[st
     summary["robots_per_process"] = launch.config.run.robots_per_process
     summary["launcher_wall_s"] = wall
     summary["restarts"] = launch.restarts
+    summary["external_robots"] = [f"{a}-{b}" for a, b in launch.external]
     summary["exit_codes"] = {c.name: c.returncode for c in launch.children
                              if c.returncode not in (0, None)}
     if failure is None and not summary.get("records_complete"):

@@ -11,14 +11,14 @@ class RunFailed(RuntimeError):
 
 
 def run(config: Config, out: Path, progress: bool | None = False,
-        zenoh_config: Path | None = None) -> dict[str, Any]:
+        zenoh_config: Path | None = None, **launch: Any) -> dict[str, Any]:
     """Perform one run into the run directory `out` (summary.json is written last).
-    `zenoh_config`: a zenoh JSON5 file every session of a distributed run uses instead of the
-    built-in loopback-only settings."""
+    `zenoh_config`: a zenoh JSON5 file every session of a distributed run starts from instead
+    of the built-in settings; `launch`: the launcher's external and listen (run_distributed)."""
     if config.run.mode == "inline":
         from swarmevo.inline import run_inline
 
         return run_inline(config, out, progress)
     from swarmevo.launcher import run_distributed
 
-    return run_distributed(config, out, progress, zenoh_config)
+    return run_distributed(config, out, progress, zenoh_config, **launch)

@@ -7,6 +7,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from comms import access
+
 
 def wait_for(condition: Callable[[], object], timeout: float, what: str) -> object:
     """Poll `condition` until it returns something true (returned); fail after `timeout`
@@ -41,6 +43,18 @@ def listening(endpoint: str) -> bool:
             return True
     except OSError:
         return False
+
+
+def robot_credential(out: Path, ids: str) -> access.Credential:
+    """The credential of the robot process --ids `ids` of the run writing `out`, from its
+    command line (a test playing a robot process that went rogue)."""
+    def path() -> str | None:
+        for pid in processes_mentioning(str(out)):
+            args = cmdline(pid)
+            if "--ids" in args and args[args.index("--ids") + 1] == ids:
+                return args[args.index("--credentials") + 1]
+        return None
+    return access.read_credentials(Path(wait_for(path, 60, f"robots {ids}")))[0]
 
 
 def kill_one(text: str, part: str, sig: int = signal.SIGKILL) -> int:

@@ -6,9 +6,12 @@ import signal
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 from analysis.rundir import GENERATION_COLUMNS
-from comms.session import free_port
+from comms import access
+from comms import protocol as P
+from comms.session import free_port, open_session
 from swarmevo.config import config_from_dict
 from tests.helpers import listening, wait_for
 
@@ -83,3 +86,37 @@ def test_a_node_whose_router_is_unreachable_exits_naming_the_endpoint(tmp_path):
         r = subprocess.run([sys.executable, "-m", "world", "--config", str(conf), "--run-id", "x",
                             "--listen", busy], capture_output=True, text=True, timeout=120)
     assert (r.returncode, r.stderr) == (1, f"python -m world: cannot listen on {busy}\n")
+
+
+def test_a_credential_that_is_bad_or_refused_exits_naming_it(tmp_path):
+    conf = tmp_path / "config.toml"
+    conf.write_text(config_from_dict({"run": {"robots": 2}}).to_toml())
+    keys = P.KeyExprs("x")
+    users = access.write_credentials(tmp_path / "users.txt",
+                                     [access.new_credential("robots-0-1")])
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session("router", listen=[endpoint], users=users,
+                          access_control=access.access_control(keys, ["robots-0-1"], 2))
+    try:
+        def robot(credentials: Path) -> subprocess.CompletedProcess:
+            return subprocess.run([sys.executable, "-m", "robot", "--config", str(conf),
+                                   "--run-id", "x", "--connect", endpoint, "--ids", "0-1",
+                                   "--credentials", str(credentials)],
+                                  capture_output=True, text=True, timeout=120)
+
+        (tmp_path / "bad.txt").write_text("robots-0-1 no colon\n")
+        r = robot(tmp_path / "bad.txt")
+        assert r.returncode == 2 and r.stderr.startswith("python -m robot: --credentials: ")
+        wrong = access.write_credentials(tmp_path / "wrong.txt",
+                                         [access.Credential("robots-0-1", "guess")])
+        r = robot(wrong)
+        assert (r.returncode, r.stderr) == (
+            1, f"python -m robot: cannot reach the zenoh router at {endpoint}\n")
+    finally:
+        router.close()
+    (tmp_path / "strangers.txt").write_text("admin:secret\n")
+    r = subprocess.run([sys.executable, "-m", "world", "--config", str(conf), "--run-id", "x",
+                        "--listen", f"tcp/127.0.0.1:{free_port()}", "--credentials",
+                        str(tmp_path / "strangers.txt")], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and "--credentials: user 'admin' is no role of this run" in r.stderr

@@ -17,12 +17,14 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from comms import access
 from comms import protocol as P
 from comms.session import BLOCK, open_session
 from comms.tasks import FORAGING
 from swarmevo.config import config_from_dict
-from tests.helpers import cmdline, listening, processes_mentioning, wait_for
+from tests.helpers import cmdline, listening, processes_mentioning, robot_credential, wait_for
 
 ROBOTS, STEPS, PER_PROCESS = 6, 2000, 3
 NAN_VALUES = (math.nan, math.inf, -math.inf)
@@ -135,18 +137,21 @@ class Garbage:
 
 
 def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable[[], bool],
-          min_messages: int) -> int:
-    """Publish garbage from the run's first progress report (every node is up then) until
-    `done()` and at least `min_messages` are out; paced by the run's own progress (a round per
-    progress report seen). Returns the number published."""
+          min_messages: int, credential: access.Credential | None = None) -> int:
+    """Publish garbage from the run's first tick (every node is up then) until `done()` and at
+    least `min_messages` are out; paced by the run's own progress (a round per tick report seen:
+    world/progress, or with a robot's credential that robot's SENSE). Returns the number
+    published."""
     keys = P.KeyExprs(run_id)
-    session = open_session("client", [endpoint])
+    session = open_session("client", [endpoint],
+                           **({"credential": credential} if credential else {}))
     tick = [0]
     advanced = threading.Event()
 
     def on_progress(sample) -> None:
+        payload = sample.payload.to_bytes()
         try:
-            tick[0] = P.decode_progress(sample.payload.to_bytes())[1]["tick"]
+            tick[0] = P.peek_tick(payload) if credential else P.decode_progress(payload)[1]["tick"]
         except P.MalformedMessage:
             return
         advanced.set()
@@ -154,7 +159,7 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
     garbage = Garbage(ROBOTS, genes, n_sensors, np.random.default_rng(1234))
     sent = 0
     try:
-        session.declare_subscriber(keys.progress, on_progress)
+        session.declare_subscriber(keys.sense(0) if credential else keys.progress, on_progress)
         while not (advanced.wait(0.1) or done()):
             pass
         while not done():
@@ -171,10 +176,16 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
     return sent
 
 
-def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
+@pytest.mark.parametrize("security", ["open", "robot-credential"])
+def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path, security: str) -> None:
+    """open: no login, no access control, no tags: the garbage reaches every node's decoders.
+    robot-credential: the default security, the flood from a session holding robots 0-2's
+    credential: the router lets through only what lands on those robots' own keys."""
+    open_run = security == "open"
     cfg = config_from_dict({
         "run": {"robots": ROBOTS, "steps": STEPS, "seed": 5, "robots_per_process": PER_PROCESS,
-                "selection": "tournament", "record_every": 50},
+                "selection": "tournament", "record_every": 50, "authenticate": not open_run,
+                "message_tags": False},
         "world": {"width": 500.0, "height": 400.0, "food": 40},
         "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40},
     })
@@ -190,8 +201,9 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
         wait_for(lambda: bool(found.append(run_endpoint(out)) or found[-1]), 60, "the router")
         endpoint, run_id = found[-1]
         wait_for(lambda: listening(endpoint), 60, "the router to listen")
+        credential = None if open_run else robot_credential(out, "0-2")
         sent = flood(endpoint, run_id, FORAGING.genome_size, FORAGING.n_sensors,
-                     lambda: proc.poll() is not None, min_messages=3000)
+                     lambda: proc.poll() is not None, min_messages=3000, credential=credential)
         _, stderr = proc.communicate(timeout=120)
     finally:
         proc.kill()
@@ -200,13 +212,18 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] and summary["ticks"] == STEPS and summary["records_complete"]
     assert summary["exit_codes"] == {}
-    assert summary["malformed"] > 1000
-    # Every message of ours on a signed key (ACT, BROADCAST, TELEMETRY, STATE) is unsigned: each
-    # one received is refused as foreign, and nothing else is (STATE has two receivers).
     m = summary["messages"]
-    forged = sum(m[k]["received"] - m[k]["sent"] for k in ("act", "broadcast", "telemetry")) \
-        + m["state"]["received"] - 2 * m["state"]["sent"]
-    assert summary["foreign"] == forged > 1000
+    if open_run:  # the garbage reached the decoders (TELEMETRY and STATE count only what
+        # decodes as received, the rest as malformed)
+        assert summary["malformed"] > 1000
+        for k in ("sense", "act", "broadcast", "inbox"):
+            assert m[k]["received"] > m[k]["sent"] + 100, k
+    else:  # only robots 0-2's ACT, BROADCAST, TELEMETRY and STATS got through the router
+        assert summary["malformed"] > 300 and summary["foreign"] == 0
+        assert m["sense"]["received"] == m["sense"]["sent"]
+        assert m["inbox"]["received"] == m["inbox"]["sent"]
+        assert m["state"]["received"] == 2 * m["state"]["sent"]
+        assert m["act"]["received"] > m["act"]["sent"] + 100
     assert summary["generations_complete"] >= 5
     for log in (out / "logs").iterdir():
         text = log.read_text(errors="replace")

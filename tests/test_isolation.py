@@ -54,7 +54,10 @@ def test_default_session_config_has_no_multicast_scouting() -> None:
 
 def test_two_runs_at_once_never_cross(tmp_path: Path) -> None:
     cfg = config_from_dict({
-        "run": {"robots": 3, "steps": 2500, "seed": 9, "robots_per_process": 3, "record": False},
+        # access control off: it would deny the sniffing sessions below their swarmevo/**
+        # subscription (tests/test_access.py covers it)
+        "run": {"robots": 3, "steps": 2500, "seed": 9, "robots_per_process": 3, "record": False,
+                "authenticate": False},
         "world": {"width": 500.0, "height": 400.0, "food": 40},
         "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40},
     })

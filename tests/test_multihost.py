@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from comms import access
 from comms.session import free_port
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
@@ -60,20 +61,29 @@ def test_robots_in_another_network_namespace_join_the_run(tmp_path, guest_host):
     conf.write_text(cfg.to_toml())
     endpoint, run_id = f"tcp/{HOST}:{free_port(HOST)}", "multihost"
     common = ["--config", str(conf), "--run-id", run_id]
+    # the credentials of docs/protocol.md §1.3: the router's file of them all, one file a node
+    creds = {u: access.new_credential(u) for u in ("recorder", "robots-0-1", "robots-2-3")}
+    users = access.write_credentials(tmp_path / "users.txt", creds.values())
+
+    def login(user: str) -> list[str]:
+        return ["--credentials", str(access.write_credentials(tmp_path / f"{user}.txt",
+                                                              [creds[user]]))]
     log = open(tmp_path / "log.txt", "wb")
     out = tmp_path / "run"
 
     def start(cmd):
         return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
-    procs = [start([sys.executable, "-m", "swarmevo.host_world", *common, "--listen", endpoint])]
+    procs = [start([sys.executable, "-m", "swarmevo.host_world", *common, "--listen", endpoint,
+                    "--credentials", str(users)])]
     try:
         wait_for(lambda: listening(endpoint), 60, "the world's router")
         procs.append(start([sys.executable, "-m", "analysis.live.recorder", *common, "--connect",
-                            endpoint, "--out", str(out), "--write-summary"]))
+                            endpoint, "--out", str(out), "--write-summary", *login("recorder")]))
         for ids in ("0-1", "2-3"):
             procs.append(start(["ip", "netns", "exec", guest_host, sys.executable, "-m", "robot",
-                                *common, "--connect", endpoint, "--ids", ids]))
+                                *common, "--connect", endpoint, "--ids", ids,
+                                *login(f"robots-{ids}")]))
         wait_for(lambda: procs[1].poll() is not None, 120, "the recorder to finish")
         assert procs[1].returncode == 0, (tmp_path / "log.txt").read_text()[-2000:]
     finally:

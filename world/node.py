@@ -53,6 +53,7 @@ class WorldNode:
         self.others: set[str] = set()
         self.lost: dict[int, int] = {}
         self.rejoined: dict[int, int] = {}
+        self.refused: dict[int, int] = {}
         self.tick = 0
         self.late = self.stale = self.malformed = self.foreign = 0
         self.sent: dict[str, int] = {"sense": 0, "state": 0}
@@ -133,6 +134,11 @@ class WorldNode:
             if self.alive[rid] and not alive:
                 self.lost[rid] = self.tick
             elif alive and not self.alive[rid] and rid in self.lost:
+                if not self.config.restart_robots:
+                    # Its records could not be told from its earlier life's (generations.csv
+                    # has no incarnation column): refused before it produces any.
+                    self.refused[rid] = self.tick
+                    return
                 self.rejoined[rid] = self.tick
             self.alive[rid] = alive
             self._recount()
@@ -229,6 +235,7 @@ class WorldNode:
                 "clock": self.config.clock, "late": self.late, "stale": self.stale,
                 "robots_lost": {str(k): v for k, v in sorted(self.lost.items())},
                 "robots_rejoined": {str(k): v for k, v in sorted(self.rejoined.items())},
+                "robots_refused": {str(k): v for k, v in sorted(self.refused.items())},
                 "robots_alive_at_end": int(self.alive.sum()),
                 "food_collected": int(self.world.collected_total)}
 

@@ -177,18 +177,18 @@ class RecorderNode:
             self.written_through = t
 
     def _write(self, records: list[P.Telemetry]) -> None:
-        accepted = []
+        accepted, rows = [], []
         for r in records:  # a row out of its robot's sequence is garbage: never written
             try:
-                self.swarm.add(r.robot, r.generation, r.fitness, r.incarnation)
+                life = self.swarm.add(r.robot, r.generation, r.fitness, lives=self.incarnations)
             except ValueError:
                 self.malformed += 1
                 continue
             accepted.append(r)
+            rows.append(r.row() + ((life,) if self.incarnations else ()))
         if not accepted:
             return
-        self.writer.write([r.row() + ((r.incarnation,) if self.incarnations else ())
-                           for r in accepted])
+        self.writer.write(rows)
         for r in accepted:
             if self.observer is not None:
                 self.observer.generation(r.robot, r.generation, r.end_tick, r.fitness)
@@ -235,6 +235,7 @@ class RecorderNode:
             "malformed": malformed, "foreign": foreign,
             "robots_lost": end.get("robots_lost", {}),
             "robots_rejoined": end.get("robots_rejoined", {}),
+            "robots_refused": end.get("robots_refused", {}),
             "food_collected": end.get("food_collected"),
             "records_complete": self.complete,
             "stats_from": sorted(self.stats),
