@@ -134,10 +134,12 @@ def permissions(keys: KeyExprs, user: str, robots: int, broker_in_world: bool = 
         add("liveliness_token", "ingress", keys.alive("world"))
         watches(keys.alive("robot", "*"), keys.alive("recorder"), keys.alive("broker"))
         if broker_in_world:
-            for (message, flow), exprs in permissions(keys, "broker", robots).items():
+            for (message, flow), exprs in permissions(keys, "broker", robots,
+                                                      record=record).items():
                 add(message, flow, *exprs)
     elif user == "broker":
-        add("put", "ingress", *(keys.inbox(r) for r in everyone), keys.stats("broker", "broker"))
+        add("put", "ingress", *(keys.inbox(r) for r in everyone), keys.stats("broker", "broker"),
+            *([keys.lost] if record else []))
         hears(keys.broadcast("*"), each=[keys.broadcast(r) for r in everyone])
         hears(keys.state, keys.end)
         add("liveliness_token", "ingress", keys.alive("broker"))
@@ -147,6 +149,7 @@ def permissions(keys: KeyExprs, user: str, robots: int, broker_in_world: bool = 
         hears(keys.state, keys.end, keys.stats_all)
         if record:
             hears(keys.inbox("*"), each=[keys.inbox(r) for r in everyone])
+            hears(keys.lost)
         add("liveliness_token", "ingress", keys.alive("recorder"))
         watches(keys.alive("robots", "*"), keys.alive("world"))
     elif user == "launcher":
