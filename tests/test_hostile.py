@@ -139,9 +139,9 @@ class Garbage:
 def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable[[], bool],
           min_messages: int, credential: access.Credential | None = None) -> int:
     """Publish garbage from the run's first tick (every node is up then) until `done()` and at
-    least `min_messages` are out; paced by the run's own progress (a round per tick report seen:
-    world/progress, or with a robot's credential that robot's SENSE). Returns the number
-    published."""
+    least `min_messages` are out; paced by the run's own progress (a round per report seen:
+    world/progress, or with a robot's credential every 25th SENSE of its robot). Returns the
+    number published."""
     keys = P.KeyExprs(run_id)
     session = open_session("client", [endpoint],
                            **({"credential": credential} if credential else {}))
@@ -154,7 +154,8 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
             tick[0] = P.peek_tick(payload) if credential else P.decode_progress(payload)[1]["tick"]
         except P.MalformedMessage:
             return
-        advanced.set()
+        if not credential or tick[0] % 25 == 0:  # SENSE comes every tick: a round per 25
+            advanced.set()
 
     garbage = Garbage(ROBOTS, genes, n_sensors, np.random.default_rng(1234))
     sent = 0
