@@ -561,22 +561,28 @@ class State:
         return tick, n, n_food, off
 
     @staticmethod
+    def _positions(payload: bytes, n: int, n_food: int, off: int) -> np.ndarray:
+        """The poses, then the food positions, as one flat view; all finite, or malformed."""
+        values = np.frombuffer(payload, "<f8", 3 * n + 2 * n_food, off + n + (-n) % 8)
+        if not np.isfinite(values).all():
+            raise MalformedMessage("STATE: non-finite pose or food position")
+        return values
+
+    @staticmethod
     def decode_flags(payload: bytes) -> tuple[int, np.ndarray]:
-        """Just (tick, flags): what a recorder needs on the ticks it does not draw."""
-        tick, n, _, off = State._layout(payload)
+        """Just (tick, flags), with every check `decode` makes: what a recorder needs on the
+        ticks it does not draw."""
+        tick, n, n_food, off = State._layout(payload)
+        State._positions(payload, n, n_food, off)
         return tick, np.frombuffer(payload, "u1", n, off)
 
     @staticmethod
     def decode(payload: bytes) -> "State":
         tick, n, n_food, off = State._layout(payload)
-        flags_size = n + (-n) % 8
+        values = State._positions(payload, n, n_food, off)
         flags = np.frombuffer(payload, "u1", n, off).copy()
-        off += flags_size
-        poses = np.frombuffer(payload, "<f8", 3 * n, off).reshape(n, 3).copy()
-        food = np.frombuffer(payload, "<f8", 2 * n_food, off + 24 * n).reshape(n_food, 2).copy()
-        if not (np.isfinite(poses).all() and np.isfinite(food).all()):
-            raise MalformedMessage("STATE: non-finite pose or food position")
-        return State(tick, flags, poses, food)
+        return State(tick, flags, values[:3 * n].reshape(n, 3).copy(),
+                     values[3 * n:].reshape(n_food, 2).copy())
 
 
 # -- LOST ------------------------------------------------------------------------------------

@@ -72,3 +72,30 @@ def test_a_recorded_state_is_drawn_once_the_next_state_is_in(tmp_path: Path) -> 
     assert observer.calls[-1] == ("world", 20)
     rec.close()
     assert observer.calls[-1] == ("close",) and observer.calls.count(("world", 20)) == 1
+
+
+def test_a_telemetry_its_flags_did_not_announce_is_kept_and_a_state_with_nan_is_malformed(
+        tmp_path: Path) -> None:
+    """A robot late with the ACT of the tick it finished a generation in: STATE(t + 1) closes
+    tick t without its row, which then comes; it is written (after that tick's), not lost, and
+    the robot's later rows follow. A STATE with a NaN pose counts as malformed and closes
+    nothing."""
+    keys = P.KeyExprs("t")
+    recorder = RecorderNode(None, keys, RunConfig(robots=N, steps=100, task="navigation"),
+                            Mailbox(), tmp_path)
+    key = keys.telemetry(2)
+    broken = bytearray(state(3))
+    broken[-8:] = np.array([np.nan]).tobytes()  # the last robot's angle
+    recorder.handle("state", keys.state, bytes(broken), None)
+    assert recorder.malformed == 1 and recorder.written_through == -1
+    for t in range(1, 6):
+        recorder.handle("state", keys.state, state(t), None)  # nobody announced: ticks 0..4 close
+    assert recorder.written_through == 4
+    for generation, end in ((0, 3), (1, 5)):
+        recorder.handle("telemetry", key, P.Telemetry(2, generation, 0, end, 1.5, 2, 1, 1)
+                        .encode(), None)
+    recorder.handle("state", keys.state, state(6), None)
+    recorder.close()
+    lines = (tmp_path / "generations.csv").read_text().splitlines()
+    assert [ln.split(",")[:4] for ln in lines[1:]] == [["2", "0", "0", "3"], ["2", "1", "0", "5"]]
+    assert recorder.malformed == 1

@@ -138,6 +138,8 @@ class RecorderNode:
         if t.end_tick > self.written_through:
             self.rows.setdefault(t.end_tick, {})[t.robot] = t
             self._flush()
+        else:  # its tick is written already (its ACT was late, so the flags did not announce
+            self._write([t])  # it): kept, after that tick's rows
 
     def _on_state(self, payload: bytes) -> None:
         """Flags every tick (for completion); poses and food only on the ticks recorded."""
