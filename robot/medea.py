@@ -154,7 +154,8 @@ class RobotBatch:
         self.start_tick = self._store(np.zeros(k, dtype=np.int64))
         self.evaluating = self._store(np.ones(k, dtype=np.bool_))
         self.credited = self._store(np.zeros(k, dtype=np.bool_))
-        self.previous = self._store(np.zeros((k, 2)))
+        self.previous_t = self._store(np.zeros(k))
+        self.previous_r = self._store(np.zeros(k))
         self.actions = self._store(np.zeros((k, 2)))
         self._due = self._store(np.zeros(k, dtype=np.int64))
         self._n_due = 0
@@ -204,9 +205,10 @@ class RobotBatch:
         then its odometry). Commands land in `actions`, the broadcasting set is `evaluating`
         (with `generation`, `fitness`, `genomes`). Returns the generations finished."""
         if self.compiled:
-            readings = np.asarray(readings, dtype=np.float64)
-            collected = np.asarray(collected, dtype=np.int64)
-        elif isinstance(readings, np.ndarray):
+            if type(readings) is not np.ndarray:  # rows from messages; the world's are arrays
+                readings = np.array(readings, dtype=np.float64)
+                collected = np.array(collected, dtype=np.int64)
+        elif type(readings) is np.ndarray:
             readings, collected = readings.tolist(), np.asarray(collected).tolist()
         if not self._started:  # a robot that joins a run late starts its first generation now
             for i in range(len(self.ids)):
@@ -217,8 +219,8 @@ class RobotBatch:
         finished: list[GenerationRecord] = []
         for q in range(self._n_due):
             self._change_phase(int(self._due[q]), tick, finished)
-        self._act(self.genomes, readings, self.previous, self.actions, self.evaluating,
-                  self.n_sensors)
+        self._act(self.genomes, readings, self.previous_t, self.previous_r, self.actions,
+                  self.evaluating, self.n_sensors)
         self.n_evaluating, self._n_due = self._advance(self.remaining, self.evaluating,
                                                        self.credited, self._due)
         return finished
@@ -257,8 +259,8 @@ class RobotBatch:
         self.genomes[i] = self._store(child)
         self.generation[i] += 1
         self.fitness[i] = 0.0
-        self.previous[i][0] = 0.0
-        self.previous[i][1] = 0.0
+        self.previous_t[i] = 0.0
+        self.previous_r[i] = 0.0
         self.heard_n[i] = 0
         self.evaluating[i] = True
         self.remaining[i] = self._evaluation_length(rng)
@@ -267,17 +269,13 @@ class RobotBatch:
 
     def receive(self, receivers: np.ndarray, senders: np.ndarray, generations: np.ndarray,
                 fit: np.ndarray, genomes: np.ndarray) -> None:
-        """Genomes delivered to robots of this batch; ignored for robots not listening.
-
-        A genome of the wrong length or with NaN/inf (genes or fitness) is rejected and counted.
+        """Genomes delivered to robots of this batch (arrays, one row per delivery); ignored for
+        robots not listening. A genome of the wrong length or with NaN/inf (genes or fitness)
+        is rejected and counted.
         """
-        if self.compiled:
-            deliveries = (np.asarray(receivers, np.int64), np.asarray(senders, np.int64),
-                          np.asarray(generations, np.int64), np.asarray(fit, np.float64),
-                          np.asarray(genomes, np.float64))
-        else:
-            deliveries = tuple(np.asarray(a).tolist()
-                               for a in (receivers, senders, generations, fit, genomes))
+        deliveries = (receivers, senders, generations, fit, genomes)
+        if not self.compiled:
+            deliveries = tuple(np.asarray(a).tolist() for a in deliveries)
         first = 0
         while True:
             first, rejected = self._hear(self.local_of, *deliveries, self.evaluating,

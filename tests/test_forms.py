@@ -24,7 +24,8 @@ def state(b) -> tuple:
     """Everything a batch holds, as bytes and Python values (either form)."""
     arr = np.asarray
     return (arr(b.actions, float).tobytes(), arr(b.fitness, float).tobytes(),
-            arr(b.previous, float).tobytes(), list(map(int, b.generation)),
+            arr(b.previous_t, float).tobytes(), arr(b.previous_r, float).tobytes(),
+            list(map(int, b.generation)),
             list(map(int, b.remaining)), list(map(bool, b.evaluating)),
             list(map(bool, b.credited)), arr(b.genomes, float).tobytes(), list(map(int, b.heard_n)),
             b.rejected, int(b.n_evaluating), arr(b.heard_sender).tobytes(),
