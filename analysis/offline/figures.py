@@ -6,6 +6,7 @@ reads run directories, so the figures can be redrawn from any source.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -21,9 +22,14 @@ DPI = 110
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
+def _wrap(title: str, width: int) -> str:
+    """A long title on several lines, so it is never cut at the figure's edge."""
+    return textwrap.fill(title, width, break_on_hyphens=False)
+
+
 def _finish(fig, ax, title: str, path: Path) -> None:
     """Title, grid and legend of a one-axes figure, then write it and free it."""
-    ax.set_title(title)
+    ax.set_title(_wrap(title, 60))
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
@@ -85,7 +91,7 @@ def measure_boxes(
         ax.set_title(measure)
         ax.tick_params(axis="x", labelrotation=30, labelsize="small")
         _brackets(ax, selections, data, not_significant.get(measure, ()))
-    fig.suptitle(title)
+    fig.suptitle(_wrap(title, 110))
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -134,7 +140,7 @@ def measures_against(
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("median, IQR")
     axes[0][-1].legend(fontsize="small")
-    fig.suptitle(title)
+    fig.suptitle(_wrap(title, 110))
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -171,7 +177,7 @@ def pressure_by_size(
     right.grid(alpha=0.3)
     right.legend(fontsize="small", title="markers: realised; lines: formula",
                  title_fontsize="x-small", loc="center right")
-    fig.suptitle(title)
+    fig.suptitle(_wrap(title, 110))
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
