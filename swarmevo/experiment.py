@@ -31,7 +31,8 @@ Sharding: `--shard i/n` (1-based, 1 <= i <= n) runs the grid cells whose
 DIR` merges the shards' runs.
 
 Without --shard, the sweep ends with `swarmevo analyze DIR` into DIR/report.
-Exit status: 0 done, 1 some runs failed, 2 bad arguments, 130 interrupted.
+Exit status: 0 done, 1 some runs failed (or none is usable for the report), 2 bad arguments,
+130 interrupted.
 """
 
 from __future__ import annotations
@@ -565,7 +566,11 @@ def main(argv: list[str]) -> int:
         return 0
     from analysis.offline.report import analyze
 
-    report = analyze(args.out)
+    try:
+        report = analyze(args.out)
+    except FileNotFoundError as error:
+        print(f"{prog}: no report: {error}", file=sys.stderr)
+        return 1
     if tty:
         print(f"report: {report}")
     return 0

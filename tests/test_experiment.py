@@ -359,3 +359,15 @@ def test_out_is_required():
         main(["--preset", "quick"])
     assert exit_.value.code == 2
 
+
+
+def test_a_sweep_too_short_for_a_generation_says_why_in_one_line(tmp_path, capsys):
+    root = tmp_path / "short"
+    argv = ["--preset", "quick", "--tasks", "foraging", "--selections", "best", "--runs", "1",
+            "--steps", "50", "--robots", "3", "--workers", "1", "--out", str(root)]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "no report" in err[0] and "none usable" in err[0]
+    assert "no generation completed by every robot" in err[0]
+    assert (run_dir(root, Cell("foraging", "best", (("run.robots", 3),), 0)) / "summary.json").exists()

@@ -397,7 +397,9 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
     out = Path(out) if out is not None else root / "report"
     runs, skipped = load_runs(root)
     if not runs:
-        raise FileNotFoundError(f"no finished run (a directory with summary.json) under {root}")
+        why = (f"{len(skipped)} run(s) found, none usable, e.g. {skipped[0]}" if skipped
+               else "no finished run (a directory with summary.json)")
+        raise FileNotFoundError(f"{why} under {root}")
     keys = condition_keys(runs)
     conditions, cut = conditions_of(runs, keys, horizon)
     skipped += cut
