@@ -28,3 +28,9 @@ def test_main_writes_one_row_per_sample(tmp_path):
 def test_bad_every_exits_2(tmp_path, capsys):
     assert main(["--steps", "10", "--every", "20", "--out", str(tmp_path / "x.csv")]) == 2
     assert "--every" in capsys.readouterr().err
+
+
+def test_an_unknown_task_exits_2_naming_the_key(tmp_path, capsys):
+    assert main(["--tasks", "swimming", "--out", str(tmp_path / "x.csv")]) == 2
+    assert "run.task" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()

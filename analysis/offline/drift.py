@@ -30,8 +30,7 @@ def sample(task: str, method: str, steps: int, every: int) -> list[tuple]:
     from swarmevo.simulation import Simulation
 
     seed = cell_seed(0, Cell(task, method, (), 0))
-    sim = Simulation(Config().replace("run", task=task, selection=method, seed=seed,
-                                      mode="inline"))
+    sim = Simulation(Config().replace("run", task=task, selection=method, seed=seed))
     rows = []
     for t in range(1, steps + 1):
         sim.step()
@@ -57,6 +56,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{p.prog}: --steps must be >= 1 and 1 <= --every <= --steps", file=sys.stderr)
         return 2
     cells = [(t, s) for t in a.tasks.split(",") for s in a.selections.split(",")]
+    from swarmevo.config import Config, ConfigError
+
+    try:
+        for t, s in cells:
+            Config().replace("run", task=t, selection=s)
+    except ConfigError as error:
+        print(f"{p.prog}: {error}", file=sys.stderr)
+        return 2
     with ProcessPoolExecutor(max(1, a.workers)) as pool:
         futures = [pool.submit(sample, t, s, a.steps, a.every) for t, s in cells]
         results = [f.result() for f in futures]
