@@ -115,3 +115,39 @@ def test_sharded_sweep_gives_the_unsharded_report(tmp_path):
     text = [(d / "report" / "report.md").read_text().replace(str(d), "DIR") for d in (whole, parts)]
     assert text[0] == text[1]
     assert np.unique([r["seed"] for r in read(whole / "report" / "measures.csv")]).size == 6
+
+
+def test_levels_of_a_varied_key_are_tested_against_each_other(tmp_path):
+    """Range 40: run i's F_s is 1 - i / 10 throughout; range 80: 3 + i. So f_c and f_b of every run
+    at 80 exceed every run at 40 (A12 = 0 for 40 against 80), exactly, with no ties."""
+    root = tmp_path / "sweep"
+    for i in range(4):
+        for method in ("best", "random"):
+            make_run(root, f"r40-{method}-{i}", [1.0 - i / 10] * 20, method, seed=i,
+                     extra={"comms.range": 40.0})
+            make_run(root, f"r80-{method}-{i}", [3.0 + i] * 20, method, seed=10 + i,
+                     extra={"comms.range": 80.0})
+    report = analyze(root)
+    tests = read(report.parent / "levels.csv")
+    assert {(t["selection"], t["measure"]) for t in tests} == {
+        (s, m) for s in ("best", "random") for m in ("f_c", "f_b")}
+    for t in tests:
+        assert (t["varied"], t["level_a"], t["level_b"], t["comms.range"]) == (
+            "comms.range", "40.0", "80.0", "")
+        assert (t["n_a"], t["n_b"], t["U"], t["A12"]) == ("4", "4", "0.0", "0.0")
+        assert t["p_method"] == "exact"
+        assert float(t["p_value"]) == pytest.approx(2 / 70)  # 2 of C(8, 4) orderings as extreme
+    text = report.read_text()
+    assert "Levels of `comms.range` against each other" in text
+    assert "| best | f_c | 40 vs 80 | 0.85 | 4.5 | 0 |" in text
+
+
+def test_no_varied_key_no_levels_file(tmp_path):
+    root = tmp_path / "sweep"
+    for i, method in enumerate(("best", "random")):
+        make_run(root, f"run-{i}", [1.0, 2.0, 3.0], method, seed=i)
+    out = tmp_path / "report"
+    (out).mkdir()
+    (out / "levels.csv").write_text("stale\n")
+    analyze(root, out)
+    assert not (out / "levels.csv").exists()

@@ -23,7 +23,7 @@ import numpy as np
 
 from analysis.offline import figures, pressure
 from analysis.offline.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
-from analysis.offline.stats import ALPHA, EXACT_MAX, compare_selections
+from analysis.offline.stats import ALPHA, EXACT_MAX, LEVEL_MEASURES, compare_levels, compare_selections
 from comms import tasks
 from comms.runconfig import NEUTRAL_KEYS
 from robot import selection
@@ -37,6 +37,8 @@ RUN_COLUMNS = ("selection", "seed", "run", "generations", "horizon", "f_t", *MEA
                "reached")
 TEST_COLUMNS = ("measure", "selection_a", "selection_b", "n_a", "n_b", "U", "A12", "p_value",
                 "p_method", "p_holm", "significant")
+LEVEL_COLUMNS = ("varied", "level_a", "level_b", "selection", "measure", "n_a", "n_b", "U", "A12",
+                 "p_value", "p_method", "p_holm", "significant")
 PRESSURE_COLUMNS = ("selection", "selections", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
                     "own_chance", "best_promised", "best_realised", "rank_promised",
                     "rank_realised")
@@ -346,10 +348,26 @@ def _draw_condition(c: Condition, keys, members, tests, press, figure_dir, slug
     return names
 
 
-def _against_sections(rows, conditions, keys, varying, figure_dir) -> list[str]:
-    """For each key that varies: each measure against its levels, one line per method, for
-    every combination of the other condition columns."""
-    lines = []
+def _level_table(tests: list[dict[str, object]], members: list[dict]) -> list[str]:
+    """One row per method, measure and pair of levels: both medians, A12, p."""
+    def median(key, level, s, m):
+        return float(np.median([r[m] for r in members if r["selection"] == s and r[key] == level]))
+    rows = []
+    for t in tests:
+        s, m = t["selection"], t["measure"]
+        rows.append([s, m, f"{_fmt(t['level_a'])} vs {_fmt(t['level_b'])}",
+                     median(t["varied"], t["level_a"], s, m),
+                     median(t["varied"], t["level_b"], s, m), t["A12"],
+                     t["p_value"], "yes" if t["significant"] else "no"])
+    return _table(["selection", "measure", "levels", "median a", "median b", "A12 (a > b)", "p",
+                   f"p < {ALPHA:g}"], rows)
+
+
+def _against_sections(rows, keys, varying, selections, figure_dir
+                      ) -> tuple[list[str], list[dict[str, object]]]:
+    """For each key that varies: each measure against its levels, one line per method, and the
+    levels tested against each other, for every combination of the other condition columns."""
+    lines, level_tests = [], []
     for key in [k for k in keys[1:] if k in varying]:
         others = [k for k in keys if k != key]
         groups: dict[tuple, list[dict]] = {}
@@ -373,14 +391,21 @@ def _against_sections(rows, conditions, keys, varying, figure_dir) -> list[str]:
             title = ", ".join(f"{k} {_fmt(v)}" for k, v in labels.items()
                               if k == "task" or k in varying)
             figures.measures_against(points, figure_dir / name, title, key)
-            made.append(f"![measures against {key}: {title}](figures/{name})")
+            ordered = sorted(members, key=lambda r: levels.index(r[key]))
+            tests = compare_levels(ordered, key, keys, selections)
+            level_tests += tests
+            made.append([f"![measures against {key}: {title}](figures/{name})", "",
+                         f"Levels of `{key}` against each other, {title}:", "",
+                         *_level_table(tests, members)])
         if made:
             lines += [f"## Measures against `{key}`", "",
                       "Median and inter-quartile range over runs, per selection method and level. "
                       "Each level is its own condition, with its own horizon and target, so g_f "
-                      "and f_a are measured against that level's f_t.", ""]
-            lines += [x for m in made for x in (m, "")]
-    return lines
+                      "and f_a are measured against that level's f_t; the tables test the levels "
+                      f"against each other on {' and '.join(LEVEL_MEASURES)} only, which do not "
+                      "depend on a target (two-sided Mann-Whitney, per method; levels.csv).", ""]
+            lines += [x for block in made for x in block]
+    return lines, level_tests
 
 
 FIGURE_PREFIXES = ("fitness_", "measures_", "loss_", "pressure_", "against_")
@@ -436,15 +461,22 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         names = _draw_condition(c, keys, members, condition_tests, press, figure_dir,
                                 _slug(c.key, keys, varying))
         lines += _condition_section(c, keys, members, condition_tests, summaries, names)
-    lines += _against_sections(rows, conditions, keys, varying, figure_dir)
+    against, level_tests = _against_sections(rows, keys, varying, selections, figure_dir)
+    lines += against
     _write_csv(out / "measures.csv", (*keys, *RUN_COLUMNS), rows)
     _write_csv(out / "tests.csv", (*keys, *TEST_COLUMNS), tests)
     _write_csv(out / "pressure.csv", (*keys, *PRESSURE_COLUMNS), pressure_rows)
+    if level_tests:
+        _write_csv(out / "levels.csv", (*keys, *LEVEL_COLUMNS), level_tests)
+    else:  # of an earlier analysis with a varied key
+        (out / "levels.csv").unlink(missing_ok=True)
     lines += ["## Files", "",
               "- `measures.csv`: one row per run (its condition's horizon and f_t alongside).",
               "- `tests.csv`: one row per condition, measure and pair of selection methods.",
               "- `pressure.csv`: one row per condition and method: population sizes, and the "
               "selection pressure the formula promises and the runs realised.",
+              *(["- `levels.csv`: one row per varied key, group of the other columns, method, "
+                 "measure and pair of levels."] if level_tests else []),
               "- `figures/`: the PNG figures above.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))

@@ -104,3 +104,41 @@ def compare_selections(
             for test in pairwise_tests(samples, alpha):
                 tests.append({**labels, "measure": measure, **test})
     return tests
+
+
+LEVEL_MEASURES = ("f_c", "f_b")
+"""The measures compared between levels of a varied key: absolute fitness levels. g_f and f_a
+are left out because each level has its own target f_t, so they do not compare across levels."""
+
+
+def compare_levels(
+    rows: Sequence[Mapping[str, object]],
+    key: str,
+    condition_keys: Sequence[str],
+    selections: Sequence[str],
+    measures: Sequence[str] = LEVEL_MEASURES,
+    alpha: float = ALPHA,
+) -> list[dict[str, object]]:
+    """levels.csv rows: for one varied `key`, every pair of its levels, per selection method and
+    measure, with every other condition column held equal.
+
+    The levels are taken in the order they first appear in `rows`; Holm's adjustment is over the
+    level pairs of one method, measure and group of the other columns.
+    """
+    others = [k for k in condition_keys if k != key]
+    groups: dict[tuple, list[Mapping[str, object]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in others), []).append(row)
+    tests: list[dict[str, object]] = []
+    for group, members in groups.items():
+        labels = dict(zip(others, group, strict=True))
+        levels = list(dict.fromkeys(row[key] for row in members))
+        for s in selections:
+            for measure in measures:
+                samples = {level: [float(r[measure]) for r in members
+                                   if r["selection"] == s and r[key] == level] for level in levels}
+                for test in pairwise_tests(samples, alpha):
+                    a, b = test.pop("selection_a"), test.pop("selection_b")
+                    tests.append({**labels, "varied": key, "level_a": a, "level_b": b,
+                                  "selection": s, "measure": measure, **test})
+    return tests
