@@ -151,3 +151,15 @@ def test_no_varied_key_no_levels_file(tmp_path):
     (out / "levels.csv").write_text("stale\n")
     analyze(root, out)
     assert not (out / "levels.csv").exists()
+
+
+def test_numeric_levels_are_reported_in_numeric_order(tmp_path):
+    root = tmp_path / "sweep"
+    for i, level in enumerate((160.0, 40.0)):
+        for method in ("best", "random"):
+            make_run(root, f"{level:g}-{method}", [1.0, 2.0, 3.0], method, seed=i,
+                     extra={"comms.range": level})
+    text = analyze(root).read_text()
+    assert text.index("comms.range = 40\n") < text.index("comms.range = 160\n")
+    assert [r["comms.range"] for r in read(root / "report" / "measures.csv")][::2] == [
+        "40.0", "160.0"]

@@ -117,9 +117,12 @@ def _ordered(values, order) -> list:
 
 
 def _sort_key(condition: tuple) -> tuple:
+    """Tasks in their registered order, then every column's value: numbers by size (40 before
+    160), anything else by its repr."""
     order = tuple(tasks.TASKS)
     task = condition[0]
-    return (order.index(task) if task in order else len(order), *map(repr, condition))
+    values = [(0, v, "") if isinstance(v, int | float) else (1, 0, repr(v)) for v in condition]
+    return (order.index(task) if task in order else len(order), *values)
 
 
 @dataclass
