@@ -23,7 +23,7 @@ of every axis is the study's own run (same seed, same records) whichever sweep i
 Resuming: a run directory holding summary.json (the runner writes it last,
 atomically) is finished and skipped; one without is deleted and redone. A
 finished run made with other settings stops the sweep before it starts.
-Ctrl-C stops the sweep; finished runs stay intact, the command resumes it.
+Ctrl-C (or SIGTERM) stops the sweep; finished runs stay intact, the command resumes it.
 
 Sharding: `--shard i/n` (1-based, 1 <= i <= n) runs the grid cells whose
 0-based grid index is congruent to i-1 modulo n; the n shards of one grid
@@ -45,10 +45,12 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
@@ -313,12 +315,38 @@ def sweep(jobs: Sequence[tuple[dict, Path]], workers: int,
     redone from scratch). `on_update` is called about every second. At most
     `workers` jobs are handed out at a time, so after Ctrl-C no new run
     starts: runs in flight get STOP_GRACE_S to stop on their own, then
-    SIGTERM, then SIGKILL after STOP_TIMEOUT_S.
+    SIGTERM, then SIGKILL after STOP_TIMEOUT_S. SIGTERM to the sweep (a batch
+    system's time limit, `kill`) stops it the same way.
     """
     outcome = Outcome()
     queue = list(jobs)
     if not queue:
         return outcome
+    with _terminate_as_interrupt():
+        return _sweep(queue, workers, run_one, on_update, outcome)
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """While the sweep runs, SIGTERM raises KeyboardInterrupt in it, as Ctrl-C does; without
+    this the sweep would die at once and leave its workers running with no one to stop them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _sweep(queue: list[tuple[dict, Path]], workers: int,
+           run_one: Callable[[dict, Path], object],
+           on_update: Callable[[Outcome], None] | None, outcome: Outcome) -> Outcome:
     running: dict[Future, Path] = {}
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(min(workers, len(queue)), mp_context=context,

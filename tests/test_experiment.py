@@ -211,7 +211,8 @@ def _check_report(out: Path, runs: int) -> None:
     assert "every robot completed" in text
 
 
-def _run_sweep_then_interrupt(tmp_path: Path, script: str) -> tuple[subprocess.Popen, str]:
+def _run_sweep_then_interrupt(tmp_path: Path, script: str, signum: int = signal.SIGINT
+                              ) -> tuple[subprocess.Popen, str]:
     env = {**os.environ, LOG: str(tmp_path / "calls.log"), SLEEP: "60",
            "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent),
                                           str(Path(__file__).parents[1])])}
@@ -219,12 +220,13 @@ def _run_sweep_then_interrupt(tmp_path: Path, script: str) -> tuple[subprocess.P
                             stderr=subprocess.PIPE, text=True)
     wait_for(lambda: len(_calls(tmp_path / "calls.log")) >= 2 or proc.poll() is not None, 60,
              "two runs to start")
-    proc.send_signal(signal.SIGINT)  # to the sweep's process only, as `kill -INT` would
+    proc.send_signal(signum)  # to the sweep's process only, as `kill -INT` would
     out, err = proc.communicate(timeout=60)
     return proc, out + err
 
 
-def test_interrupting_the_sweep_stops_its_runs_and_keeps_finished_ones(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_interrupting_the_sweep_stops_its_runs_and_keeps_finished_ones(tmp_path, signum):
     root = tmp_path / "sweep"
     script = f"""
 import test_experiment as t
@@ -236,7 +238,7 @@ outcome = experiment.sweep(jobs, workers=2, run_one=t.fake_run)
 print("interrupted", outcome.interrupted, len(outcome.finished))
 """
     start = time.monotonic()
-    proc, output = _run_sweep_then_interrupt(tmp_path, script)
+    proc, output = _run_sweep_then_interrupt(tmp_path, script, signum)
     assert proc.returncode == 0, output
     assert "interrupted True 0" in output
     assert time.monotonic() - start < 30  # the 60 s runs were stopped, not waited for
