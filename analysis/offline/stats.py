@@ -79,6 +79,15 @@ def pairwise_tests(
     return tests
 
 
+def _groups(rows: Sequence[Mapping[str, object]], keys: Sequence[str]
+            ) -> list[tuple[dict[str, object], list[Mapping[str, object]]]]:
+    """The rows grouped by their values of `keys`, in order of first appearance: (labels, rows)."""
+    groups: dict[tuple, list[Mapping[str, object]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in keys), []).append(row)
+    return [(dict(zip(keys, group, strict=True)), members) for group, members in groups.items()]
+
+
 def compare_selections(
     rows: Sequence[Mapping[str, object]],
     measures: Sequence[str],
@@ -91,12 +100,8 @@ def compare_selections(
     `rows` are per-run records holding the condition keys, "selection" and the
     measures; `selections` gives the order of methods within a pair.
     """
-    conditions: dict[tuple, list[Mapping[str, object]]] = {}
-    for row in rows:
-        conditions.setdefault(tuple(row[k] for k in condition_keys), []).append(row)
     tests: list[dict[str, object]] = []
-    for condition, members in conditions.items():
-        labels = dict(zip(condition_keys, condition, strict=True))
+    for labels, members in _groups(rows, condition_keys):
         for measure in measures:
             samples = {
                 s: [float(r[measure]) for r in members if r["selection"] == s] for s in selections
@@ -125,13 +130,8 @@ def compare_levels(
     The levels are taken in the order they first appear in `rows`; Holm's adjustment is over the
     level pairs of one method, measure and group of the other columns.
     """
-    others = [k for k in condition_keys if k != key]
-    groups: dict[tuple, list[Mapping[str, object]]] = {}
-    for row in rows:
-        groups.setdefault(tuple(row[k] for k in others), []).append(row)
     tests: list[dict[str, object]] = []
-    for group, members in groups.items():
-        labels = dict(zip(others, group, strict=True))
+    for labels, members in _groups(rows, [k for k in condition_keys if k != key]):
         levels = list(dict.fromkeys(row[key] for row in members))
         for s in selections:
             for measure in measures:
