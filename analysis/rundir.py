@@ -1,4 +1,5 @@
-"""Run records: generations.csv (appended as generations finish), swarm fitness, summary.json.
+"""Run records: generations.csv and pools.csv (appended as generations finish), swarm fitness,
+summary.json.
 
 A run is finished exactly when its summary.json exists: one process writes it, last and
 atomically (the inline runner, the distributed launcher, or a recorder started with
@@ -7,10 +8,13 @@ atomically (the inline runner, the distributed launcher, or a recorder started w
 
 import json
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from comms import generation
+from comms.generation import GenerationRecord
 
 SUMMARY = "summary.json"
 FAILURE = "failure.json"
@@ -18,8 +22,9 @@ RECORDS = "records.json"
 """The recorder's account of a distributed run (records and every node's counts), which the
 launcher completes into summary.json or failure.json."""
 
-GENERATION_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard",
-                      "chosen_rank")
+GENERATIONS = "generations.csv"
+POOLS = "pools.csv"
+GENERATION_COLUMNS = generation.COLUMNS
 
 
 def format_row(row: Sequence) -> str:
@@ -28,26 +33,40 @@ def format_row(row: Sequence) -> str:
 
 
 class GenerationsWriter:
-    """Appends generation rows and flushes each batch, so a crash loses at most the tick in flight."""
+    """Appends generation records to generations.csv and their pools to pools.csv in the run
+    directory `out`, flushing each batch, so a crash loses at most the tick in flight. With
+    `lives`, generations.csv has a last column `incarnation`: the life each row belongs to."""
 
-    def __init__(self, path: Path, columns: Sequence[str] = GENERATION_COLUMNS) -> None:
-        self.path = Path(path)
-        self.columns = tuple(columns)
-        self._file = open(self.path, "w", encoding="ascii", newline="")
+    def __init__(self, out: Path, lives: bool = False) -> None:
+        out = Path(out)
+        self.lives = lives
+        self.columns = GENERATION_COLUMNS + (("incarnation",) if lives else ())
+        self._file = open(out / GENERATIONS, "w", encoding="ascii", newline="")
+        self._pools = open(out / POOLS, "w", encoding="ascii", newline="")
         self._file.write(",".join(self.columns) + "\n")
+        self._pools.write(",".join(generation.POOL_COLUMNS) + "\n")
         self._file.flush()
+        self._pools.flush()
         self.rows = 0
 
-    def write(self, rows: Iterable[Sequence]) -> None:
-        lines = [format_row(r) for r in rows]
-        if lines:
-            self._file.write("".join(lines))
-            self._file.flush()
-            self.rows += len(lines)
+    def write(self, records: Sequence[GenerationRecord], lives: Sequence[int] = ()) -> None:
+        """The records in order; `lives` (one per record) when the writer was made with lives."""
+        if not records:
+            return
+        if self.lives:
+            lines = [format_row(r.row() + (life,)) for r, life in zip(records, lives, strict=True)]
+        else:
+            lines = [format_row(r.row()) for r in records]
+        self._pools.write("".join(format_row(p) for r in records for p in r.pool_rows()))
+        self._pools.flush()
+        self._file.write("".join(lines))
+        self._file.flush()
+        self.rows += len(lines)
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        for f in (self._pools, self._file):
+            if not f.closed:
+                f.close()
 
 
 class SwarmFitness:

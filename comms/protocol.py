@@ -23,9 +23,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from comms import tasks
+from comms import generation, tasks
+from comms.generation import GenerationRecord, PoolEntry
 
-VERSION = 1
+VERSION = 2
 
 
 class Kind(IntEnum):
@@ -193,9 +194,11 @@ def inbox_row(genes: int) -> Layout:
     return Layout(*_genome_fields(genes))
 
 
-TELEMETRY_LAYOUT = _message(("robot", "u4"), ("generation", "u4"), ("start_tick", "u4"),
-                            ("end_tick", "u4"), ("fitness", "f8"), ("parent", "u4"),
-                            ("heard", "u4"), ("incarnation", "u4"), ("chosen_rank", "u4"))
+TELEMETRY_LAYOUT = _message(*((name, "f8" if kind is float else "u4")
+                              for name, kind in generation.TYPES.items()), ("incarnation", "u4"))
+"""TELEMETRY's fixed part: the generation record's columns by name, then the sender's incarnation;
+then `count` POOL_ENTRY rows, the genomes its robot heard (comms/generation.py)."""
+POOL_ENTRY = Layout(("sender", "u4"), ("generation", "u4"), ("fitness", "f8"))
 STATE_HEAD = Layout(("n_food", "u4"), ("reserved", "u4"))  # after the header
 MAX_GENES = 65535
 
@@ -492,37 +495,34 @@ def encode_inboxes(tick: int, receivers: np.ndarray, to: np.ndarray, senders: np
 
 @dataclass(frozen=True)
 class Telemetry:
-    """robot -> robot/<id>/telemetry: one finished generation (tick = end_tick)."""
+    """robot -> robot/<id>/telemetry: one finished generation (tick = end_tick), with the genomes
+    its robot heard, and the incarnation of the process that sent it."""
 
-    robot: int
-    generation: int
-    start_tick: int
-    end_tick: int
-    fitness: float
-    parent: int
-    heard: int
-    chosen_rank: int
+    record: GenerationRecord
     incarnation: int = 0
 
     def encode(self) -> bytes:
-        return TELEMETRY_LAYOUT.struct.pack(
-            VERSION, Kind.TELEMETRY, 0, self.end_tick, self.robot, self.generation,
-            self.start_tick, self.end_tick, self.fitness, self.parent, self.heard,
-            self.incarnation, self.chosen_rank)
+        r = self.record
+        head = TELEMETRY_LAYOUT.struct.pack(VERSION, Kind.TELEMETRY, len(r.pool), r.end_tick,
+                                            *r.row(), self.incarnation)
+        pack = POOL_ENTRY.struct.pack
+        return head + b"".join(pack(*entry) for entry in r.pool)
 
     @staticmethod
     def decode(payload: bytes) -> "Telemetry":
-        _header(payload, Kind.TELEMETRY, TELEMETRY_LAYOUT.size, count=0)
-        (_, _, _, _, robot, generation, start_tick, end_tick, fitness, parent, heard, incarnation,
-         chosen_rank) = TELEMETRY_LAYOUT.struct.unpack(payload)
-        if not math.isfinite(fitness):
-            raise MalformedMessage("TELEMETRY: non-finite fitness")
-        return Telemetry(robot, generation, start_tick, end_tick, fitness, parent, heard,
-                         chosen_rank, incarnation)
-
-    def row(self) -> tuple:
-        return (self.robot, self.generation, self.start_tick, self.end_tick, self.fitness,
-                self.parent, self.heard, self.chosen_rank)
+        n, _ = _header(payload, Kind.TELEMETRY)
+        head, entry = TELEMETRY_LAYOUT.size, POOL_ENTRY.size
+        if len(payload) != head + n * entry:
+            raise MalformedMessage(f"TELEMETRY: {len(payload)} bytes, expected {head + n * entry} "
+                                   f"for {n} pool entries")
+        values = TELEMETRY_LAYOUT.struct.unpack_from(payload)[4:]
+        columns, incarnation = values[:-1], values[-1]
+        pool = tuple(PoolEntry(*POOL_ENTRY.struct.unpack_from(payload, head + k * entry))
+                     for k in range(n))
+        if not all(math.isfinite(v) for v in columns if type(v) is float) or \
+                not all(math.isfinite(e.fitness) for e in pool):
+            raise MalformedMessage("TELEMETRY: non-finite value")
+        return Telemetry(GenerationRecord(*columns, pool=pool), incarnation)
 
 
 # -- STATE -----------------------------------------------------------------------------------

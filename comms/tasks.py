@@ -17,11 +17,28 @@ To add a task: write its reward here and `register(Task(name, sensors, reward))`
 config validation and experiment axes take their task names from TASKS.
 """
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 N_RAYS = 8
-"""Rays per sensor group, ray k at heading + k * 360 / N_RAYS degrees (world/sensors.py)."""
+"""Rays per sensor group, ray k at heading + RAY_LAYOUTS[world.ray_layout][k] degrees."""
+RAY_LAYOUTS: dict[str, tuple[float, ...]] = {
+    "even": tuple(k * 360.0 / N_RAYS for k in range(N_RAYS)),
+    "front": (17.0, 49.0, 90.0, 150.0, 210.0, 270.0, 311.0, 343.0),
+}
+"""Ray directions, degrees from the heading, counter-clockwise. "even": the article's, every 45
+degrees. "front": the e-puck's eight proximity sensors (+-17, +-49, +-90 and +-150 degrees):
+four rays look into the front half, two sideways, two back, so the body is no longer front/back
+symmetric (left/right it still is)."""
+
+
+def ray_angles(layout: str) -> tuple[float, ...]:
+    """The layout's ray directions in radians from the heading (the one conversion the world and
+    the recording share; "even" is k * 2 pi / N_RAYS exactly)."""
+    if layout == "even":
+        return tuple(k * (2 * math.pi / N_RAYS) for k in range(N_RAYS))
+    return tuple(math.radians(a) for a in RAY_LAYOUTS[layout])
 SENSOR_GROUPS = ("obstacle", "food")
 """What the world can sense: obstacle rays (walls and robots), food rays (food items)."""
 N_OUTPUTS = 2

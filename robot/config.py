@@ -13,6 +13,11 @@ NAVIGATION_REWARDS = ("signed", "forward")
 """How the navigation reward reads v_t: "signed" is the article's formula as written (driving
 backwards earns a negative reward); "forward" uses max(v_t, 0) (backwards earns nothing)."""
 
+ISOLATED = ("keep", "inactive")
+"""What a robot that heard no genome does when its listening phase ends: "keep" (the article's
+variant) selects from its own genome alone, so keeps it; "inactive" (the original mEDEA) stays
+listening, still and silent, until it hears a genome, then selects as usual."""
+
 
 @dataclass(frozen=True)
 class RobotConfig:
@@ -22,6 +27,7 @@ class RobotConfig:
     gene_clip = 0 means unbounded genes; > 0 clips every gene to [-gene_clip, gene_clip].
     navigation_reward: "signed" (the article's formula as written) or "forward" (v_t read as
     max(v_t, 0)); see NAVIGATION_REWARDS.
+    isolated: "keep" (the article's variant) or "inactive" (mEDEA's); see ISOLATED.
     """
 
     evaluation_ticks: int = field(default=2000, metadata={"min": 1, "max": 10_000_000})
@@ -32,6 +38,7 @@ class RobotConfig:
     init_range: float = field(default=1.0, metadata={"min": 0.0, "max": 100.0})
     gene_clip: float = field(default=0.0, metadata={"min": 0.0, "max": 1e6})
     navigation_reward: str = field(default="signed", metadata={"choices": NAVIGATION_REWARDS})
+    isolated: str = field(default="keep", metadata={"choices": ISOLATED})
 
     def __post_init__(self) -> None:
         if self.evaluation_jitter >= self.evaluation_ticks:

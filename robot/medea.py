@@ -10,37 +10,23 @@ one entry per (sender, sender's generation); hearing a genome again updates its 
 Every robot draws from its own generator only (T_e, selection, mutation, initial genome),
 and the kernels loop per robot, so batching changes nothing. The per-tick rules are kernels
 written once in plain Python over sequences (the task's reward in comms/tasks.py,
-controller.act, and `advance` and `hear` below); a batch runs them either as they are on Python
-lists (compiled=False: small robot processes, numba never imported) or compiled by numba on
+controller.act, behaviour.observe, and `advance` and `hear` below); a batch runs them either as
+they are on Python lists (compiled=False: small robot processes, numba never imported) or compiled by numba on
 arrays (compiled=True), with the same float operations in the same order: the same bits.
 """
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import numpy as np
 
 from comms import tasks
-from robot import controller
+from comms.generation import GenerationRecord, PoolEntry
+from robot import behaviour, controller
 from robot.config import RobotConfig
 from robot.mutation import mutate
 from robot.selection import selection
-
-
-class GenerationRecord(NamedTuple):
-    """One finished generation of one robot; `heard` counts the local population, own included;
-    `chosen_rank` is 1 + the number of entries of that population fitter than the one selected
-    (1: a fittest entry was selected), the selection pressure as it was realised."""
-
-    robot: int
-    generation: int
-    start_tick: int
-    end_tick: int
-    fitness: float
-    parent: int
-    heard: int
-    chosen_rank: int
+from world.config import WorldConfig
 
 
 def advance(remaining, evaluating, credited, due) -> tuple:
@@ -116,7 +102,7 @@ class RobotBatch:
 
     def __init__(self, ids: Sequence[int], task: str, selection_name: str, config: RobotConfig,
                  rngs: Sequence[np.random.Generator], n_robots_total: int | None = None, *,
-                 compiled: bool = True) -> None:
+                 compiled: bool = True, world: WorldConfig | None = None) -> None:
         self.ids = [int(i) for i in ids]
         k = len(self.ids)
         if len(rngs) != k:
@@ -126,17 +112,21 @@ class RobotBatch:
         self.task = tasks.task(task)
         self.select = selection(selection_name, config)
         self.forward_only = config.navigation_reward == "forward"
+        self.wait_isolated = config.isolated == "inactive"
+        world = world or WorldConfig()
+        self.max_speed, self.max_turn = world.max_speed, math.radians(world.max_turn_deg)
         self.n_sensors = self.task.n_sensors
         self.n_genes = self.task.genome_size
         self.compiled = compiled
         if compiled:
             from robot.jit import compiled as compile_kernel
 
-            self._reward, self._act, self._advance, self._hear = (
-                compile_kernel(f) for f in (self.task.reward, controller.act, advance, hear))
+            self._reward, self._act, self._advance, self._hear, self._observe = (
+                compile_kernel(f) for f in (self.task.reward, controller.act, advance, hear,
+                                            behaviour.observe))
         else:
-            self._reward, self._act, self._advance, self._hear = (
-                self.task.reward, controller.act, advance, hear)
+            self._reward, self._act, self._advance, self._hear, self._observe = (
+                self.task.reward, controller.act, advance, hear, behaviour.observe)
         total = max(self.ids) + 1 if n_robots_total is None else n_robots_total
         local_of = np.full(total, -1, dtype=np.int64)
         local_of[self.ids] = np.arange(k)
@@ -157,6 +147,7 @@ class RobotBatch:
         self.previous_t = self._store(np.zeros(k))
         self.previous_r = self._store(np.zeros(k))
         self.actions = self._store(np.zeros((k, 2)))
+        self.behaviour = self._store(np.zeros((k, behaviour.SLOTS)))
         self._due = self._store(np.zeros(k, dtype=np.int64))
         self._n_due = 0
         self._started = False
@@ -216,6 +207,8 @@ class RobotBatch:
             self._started = True
         self._reward(self.fitness, self.credited, readings, collected, self.n_sensors,
                      self.forward_only)
+        self._observe(self.behaviour, self.credited, readings, self.n_sensors, tasks.N_RAYS,
+                      self.max_speed, self.max_turn)
         finished: list[GenerationRecord] = []
         for q in range(self._n_due):
             self._change_phase(int(self._due[q]), tick, finished)
@@ -238,6 +231,9 @@ class RobotBatch:
             self.evaluating[i] = False
             self.remaining[i] = self.config.listening_ticks
             return
+        if self.wait_isolated and self.heard_n[i] == 0:  # inactive until it hears a genome
+            self.remaining[i] = 1
+            return
         finished.append(self._select(i, tick))
 
     def _select(self, i: int, tick: int) -> GenerationRecord:
@@ -247,13 +243,20 @@ class RobotBatch:
         pool[:n] = self.heard_fitness[i][:n]
         pool[n] = self.fitness[i]
         chosen = self.select(pool, rng)
+        generation = int(self.generation[i])
         if chosen == n:
-            parent, base = self.ids[i], self.genomes[i]
+            parent, parent_generation, base = self.ids[i], generation, self.genomes[i]
         else:
-            parent, base = int(self.heard_sender[i][chosen]), self.heard_genome[i][chosen]
-        record = GenerationRecord(self.ids[i], int(self.generation[i]), int(self.start_tick[i]),
-                                  tick, float(self.fitness[i]), parent, n + 1,
-                                  1 + int((pool > pool[chosen]).sum()))
+            parent, parent_generation, base = (int(self.heard_sender[i][chosen]),
+                                               int(self.heard_generation[i][chosen]),
+                                               self.heard_genome[i][chosen])
+        senders, generations = self.heard_sender[i], self.heard_generation[i]
+        heard = tuple(PoolEntry(int(senders[h]), int(generations[h]), float(pool[h]))
+                      for h in range(n))
+        record = GenerationRecord(self.ids[i], generation, int(self.start_tick[i]), tick,
+                                  float(self.fitness[i]), parent, n + 1,
+                                  1 + int((pool > pool[chosen]).sum()), parent_generation,
+                                  *behaviour.describe(self.behaviour[i]), pool=heard)
         child = mutate(np.asarray(base, dtype=np.float64), self.config.sigma, rng,
                        self.config.gene_clip)
         self.genomes[i] = self._store(child)
@@ -262,6 +265,7 @@ class RobotBatch:
         self.previous_t[i] = 0.0
         self.previous_r[i] = 0.0
         self.heard_n[i] = 0
+        self.behaviour[i] = self._store(np.zeros(behaviour.SLOTS))
         self.evaluating[i] = True
         self.remaining[i] = self._evaluation_length(rng)
         self.start_tick[i] = tick

@@ -20,6 +20,7 @@ from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, publisher, router_lost
 from robot.config import SMALL_PROCESS, RobotConfig
 from robot.medea import RobotBatch
+from world.config import WorldConfig
 
 NEED_INBOX = P.ACT_RECEIVED | P.LISTENING | P.BROKER_UP
 _NO_INBOX: dict = {}
@@ -39,7 +40,7 @@ def parse_ids(text: str) -> list[int]:
 class RobotNode:
     def __init__(self, session: zenoh.Session, keys: P.KeyExprs, run: RunConfig,
                  robot: RobotConfig, mailbox: Mailbox, ids: list[int], incarnation: int = 0,
-                 signing: auth.MacKeys | None = None) -> None:
+                 signing: auth.MacKeys | None = None, world: WorldConfig | None = None) -> None:
         self.session, self.keys, self.mailbox = session, keys, mailbox
         self.ids = ids
         n = run.robots
@@ -48,7 +49,7 @@ class RobotNode:
         self.lockstep = run.lockstep
         self.batch = RobotBatch(ids, run.task, run.selection, robot,
                                 [random_streams.robot_rng(run.seed, i, incarnation) for i in ids], n,
-                                compiled=len(ids) > SMALL_PROCESS)
+                                compiled=len(ids) > SMALL_PROCESS, world=world)
         self.incarnation = incarnation
         self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
@@ -185,7 +186,7 @@ class RobotNode:
         for r in finished:
             i = self.local[r.robot]
             auth.put(self.telemetry_pubs[i],
-                     P.Telemetry(*r, incarnation=self.incarnation).encode(),
+                     P.Telemetry(r, self.incarnation).encode(),
                      None if keys is None else keys[i])
             done.add(i)
         self.sent["telemetry"] += len(finished)
@@ -231,12 +232,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         p.error(str(e))
     config, keys, session = runfile.join(p, args, bounded_output=len(ids) <= SMALL_PROCESS,
-                                         robot=RobotConfig)
+                                         robot=RobotConfig, world=WorldConfig)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
             node = RobotNode(session, keys, config["run"], config["robot"], mailbox, ids,
-                             args.incarnation, auth.MacKeys.load(args.secret_file))
+                             args.incarnation, auth.MacKeys.load(args.secret_file),
+                             config["world"])
             mailbox.start(lambda item: node.handle(*item))
             while not (node.ended or node.world_gone):
                 if not mailbox.lock.wait(0.5) and router_lost(session):

@@ -9,7 +9,8 @@ import numpy as np
 
 from comms import random_streams, tasks
 from comms.broker import Broker, Deliveries
-from robot.medea import GenerationRecord, RobotBatch
+from comms.generation import GenerationRecord
+from robot.medea import RobotBatch
 from swarmevo.config import Config
 from world.core import World
 
@@ -24,7 +25,8 @@ class Simulation:
         self.world = World(config.world, run.robots, task, random_streams.world_rng(run.seed))
         self.robots = RobotBatch(
             range(run.robots), run.task, run.selection, config.robot,
-            [random_streams.robot_rng(run.seed, i) for i in range(run.robots)], run.robots)
+            [random_streams.robot_rng(run.seed, i) for i in range(run.robots)], run.robots,
+            world=config.world)
         self.broker = Broker(config.comms, run.robots, task.genome_size,
                              random_streams.broker_rng(run.seed))
         self.tick = 0

@@ -8,6 +8,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from comms import access
+from comms import protocol as P
+from comms.generation import GenerationRecord
 
 
 def wait_for(condition: Callable[[], object], timeout: float, what: str) -> object:
@@ -63,3 +65,11 @@ def kill_one(text: str, part: str, sig: int = signal.SIGKILL) -> int:
     assert len(pids) == 1, f"{len(pids)} processes match {part!r}"
     os.kill(pids[0], sig)
     return pids[0]
+
+
+def telemetry(robot: int, generation: int, start_tick: int, end_tick: int, fitness: float,
+              parent: int, heard: int, chosen_rank: int, incarnation: int = 0) -> bytes:
+    """A TELEMETRY payload with these fields, an empty pool and zero behaviour descriptors."""
+    return P.Telemetry(GenerationRecord(robot, generation, start_tick, end_tick, fitness, parent,
+                                        heard, chosen_rank, generation, *(0.0,) * 7),
+                       incarnation).encode()

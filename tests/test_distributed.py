@@ -17,14 +17,21 @@ from swarmevo.launcher import run_distributed
 from tests.helpers import kill_one, processes_mentioning, wait_for
 
 
-def small(steps=1500, loss=0.0, per_process=1, robots=10, **run):
+def small(steps=1500, loss=0.0, per_process=1, robots=10, world=None, robot=None, **run):
     return config_from_dict({
         "run": {"robots": robots, "steps": steps, "seed": 3, "selection": "tournament",
                 "robots_per_process": per_process, **run},
-        "world": {"width": 500.0, "height": 400.0, "food": 40},
-        "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40},
+        "world": {"width": 500.0, "height": 400.0, "food": 40, **(world or {})},
+        "robot": {"evaluation_ticks": 200, "evaluation_jitter": 50, "listening_ticks": 40,
+                  **(robot or {})},
         "comms": {"loss": loss},
     })
+
+
+def same_records(a: Path, b: Path) -> None:
+    """generations.csv and pools.csv of two run directories, byte for byte."""
+    for name in ("generations.csv", "pools.csv"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
 
 @pytest.mark.parametrize("robots, per_process, loss", [
@@ -36,9 +43,8 @@ def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, robots, per_process,
     inline = run_inline(cfg, tmp_path / "inline")
     dist = run_distributed(cfg, tmp_path / "dist")
     a = (tmp_path / "inline" / "generations.csv").read_bytes()
-    b = (tmp_path / "dist" / "generations.csv").read_bytes()
     assert a.count(b"\n") > 40
-    assert a == b
+    same_records(tmp_path / "inline", tmp_path / "dist")
     for key in ("broadcasts", "deliveries", "lost", "swarm_fitness", "generations_complete"):
         assert dist[key] == inline[key], key
     assert dist["ok"] and dist["late"] == 0 and dist["malformed"] == 0
@@ -48,13 +54,28 @@ def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, robots, per_process,
     assert not (tmp_path / "dist" / "failure.json").exists()
 
 
+@pytest.mark.parametrize("task, per_process", [("navigation", 1), ("foraging", 16)])
+def test_lockstep_reproduces_inline_with_the_body_and_isolation_options(tmp_path, task,
+                                                                         per_process):
+    """Forward-only motors, the front ray layout, a slower turn and mEDEA's inactive isolated
+    robots: the options that change the records, in both modes (per_process 1 runs the
+    uncompiled batch, 16 robots in one process the compiled one)."""
+    cfg = small(task=task, robots=16, per_process=per_process,
+                world={"motors": "forward", "ray_layout": "front", "max_turn_deg": 10.0},
+                robot={"isolated": "inactive"})
+    run_inline(cfg, tmp_path / "inline")
+    run_distributed(cfg, tmp_path / "dist")
+    same_records(tmp_path / "inline", tmp_path / "dist")
+    rows = (tmp_path / "inline" / "generations.csv").read_text().splitlines()
+    assert len(rows) > 40
+
+
 def test_separate_broker_and_realtime_clock(tmp_path):
     cfg = small(steps=600, broker_in="separate")
     inline = run_inline(cfg, tmp_path / "inline")
     dist = run_distributed(cfg, tmp_path / "sep")
     assert dist["processes"]["broker"] == 1
-    assert (tmp_path / "inline" / "generations.csv").read_bytes() == \
-        (tmp_path / "sep" / "generations.csv").read_bytes()
+    same_records(tmp_path / "inline", tmp_path / "sep")
     assert dist["deliveries"] == inline["deliveries"]
     rt = run_distributed(small(steps=300, clock="realtime", tick_hz=100.0, per_process=5),
                          tmp_path / "rt")
@@ -215,7 +236,7 @@ def test_restart_robots_gives_a_new_incarnation(tmp_path):
     lost, back = summary["robots_lost"]["3"], summary["robots_rejoined"]["3"]
     assert 0 < lost <= back < 4000
     lines = (out / "generations.csv").read_text().splitlines()
-    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,chosen_rank,incarnation"
+    assert lines[0] == ",".join((*GENERATION_COLUMNS, "incarnation"))
     table = [dict(zip(lines[0].split(","), map(float, ln.split(",")), strict=True))
              for ln in lines[1:]]
     reborn = [r for r in table if r["robot"] == 3 and r["incarnation"] == 1]

@@ -19,12 +19,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis.rundir import GENERATION_COLUMNS
 from comms import access
 from comms import protocol as P
 from comms.session import BLOCK, open_session
 from comms.tasks import FORAGING
 from swarmevo.config import config_from_dict
-from tests.helpers import cmdline, listening, processes_mentioning, robot_credential, wait_for
+from tests.helpers import (
+    cmdline,
+    listening,
+    processes_mentioning,
+    robot_credential,
+    telemetry,
+    wait_for,
+)
 
 ROBOTS, STEPS, PER_PROCESS = 6, 2000, 3
 NAN_VALUES = (math.nan, math.inf, -math.inf)
@@ -69,7 +77,7 @@ class Garbage:
                         np.ones(k), np.zeros((k, g))).encode()
             return p, 24, 1 + g  # the first row's fitness and genome
         if topic == "telemetry":
-            return P.Telemetry(robot, 0, 0, tick, 1.0, robot, 0, 1).encode(), 24, 1
+            return telemetry(robot, 0, 0, tick, 1.0, robot, 0, 1), 24, 1
         if topic == "lost":  # no floats: its last choices stay well-formed (ids >= N: test_recorder_node)
             ids = np.arange(int(self.rng.integers(1, 4)))
             return P.Lost(tick, ids, ids[::-1]).encode(), 0, 0
@@ -230,11 +238,11 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path, security: 
         text = log.read_text(errors="replace")
         assert "Traceback" not in text and "rror" not in text, (log.name, text[-2000:])
     lines = (out / "generations.csv").read_text().splitlines()
-    assert lines[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,chosen_rank"
+    assert lines[0] == ",".join(GENERATION_COLUMNS)
     assert len(lines) - 1 == summary["generation_rows"] > 5 * ROBOTS
     seen: dict[int, int] = {}
     for line in lines[1:]:
-        robot, gen, start, end, fitness, parent, heard, chosen_rank = line.split(",")
+        robot, gen, start, end, fitness, parent, heard, chosen_rank = line.split(",")[:8]
         r = int(robot)
         assert 0 <= r < ROBOTS and 0 <= int(parent) < ROBOTS and int(heard) >= 1
         assert 1 <= int(chosen_rank) <= int(heard)

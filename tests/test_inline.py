@@ -6,6 +6,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from analysis.rundir import GENERATION_COLUMNS
 from comms import random_streams
 from robot.medea import RobotBatch
 from swarmevo.config import config_from_dict
@@ -48,7 +49,7 @@ def test_run_directory_contents(tmp_path):
     on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert on_disk["swarm_fitness"] == summary["swarm_fitness"]
     rows = (tmp_path / "run" / "generations.csv").read_text().splitlines()
-    assert rows[0] == "robot,generation,start_tick,end_tick,fitness,parent,heard,chosen_rank"
+    assert rows[0] == ",".join(GENERATION_COLUMNS)
     table = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
     # F_s(g) recomputed from the rows equals the summary
     g = summary["generations_complete"]
@@ -69,7 +70,7 @@ def split_run(cfg, k, compiled=True):
     world, broker = sim.world, sim.broker
     batches = [RobotBatch(range(i, min(i + k, n)), cfg.run.task, cfg.run.selection, cfg.robot,
                           [random_streams.robot_rng(cfg.run.seed, j) for j in range(i, min(i + k, n))],
-                          n, compiled=compiled)
+                          n, compiled=compiled, world=cfg.world)
                for i in range(0, n, k)]
     records = []
     for tick in range(cfg.run.steps):

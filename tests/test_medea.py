@@ -1,9 +1,12 @@
 import numpy as np
 
 from comms import random_streams
+from comms.generation import PoolEntry
 from comms.tasks import navigation_reward
+from robot import behaviour
 from robot.config import RobotConfig
 from robot.medea import RobotBatch
+from world.config import WorldConfig
 
 DEFAULT = RobotConfig()
 
@@ -131,3 +134,75 @@ def test_chosen_rank_is_the_rank_of_the_selected_entry():
             assert r.chosen_rank == 1 + sum(f > fitness_of[r.parent] for f in pool)
             seen.add(r.chosen_rank)
         assert seen == ranks
+
+
+def test_behaviour_descriptors_of_a_hand_built_trajectory():
+    """Four credited ticks of (v_t, v_r, obstacle minimum); max_speed 2, max_turn 90 degrees, so
+    the dead-reckoned path is: 2 east, turn left, 1 north, -2 (backwards) north, turn right."""
+    cfg = RobotConfig(evaluation_ticks=4, evaluation_jitter=0, listening_ticks=2)
+    world = WorldConfig(max_speed=2.0, max_turn_deg=90.0)
+    for compiled in (True, False):
+        b = RobotBatch([0], "navigation", "best", cfg, [random_streams.robot_rng(1, 0)], 1,
+                       compiled=compiled, world=world)
+        ticks = [(0.0, 0.0, 1.0), (1.0, 1.0, 0.5), (0.5, 0.0, 1.0), (-1.0, -1.0, 0.0),
+                 (0.0, 0.0, 1.0), (0.0, 0.0, 1.0), (0.0, 0.0, 1.0)]
+        finished = []
+        for t, (vt, vr, m) in enumerate(ticks):  # tick 0's readings credit nothing
+            sensors = np.ones((1, 8))
+            sensors[0, 5] = m
+            finished += b.step(t, sensors, np.array([[vt, vr]]), np.zeros(1, np.int64))
+        (r,) = finished
+        assert r.end_tick == 6 and r.parent == 0 and r.parent_generation == 0 and r.pool == ()
+        # credited ticks 1..4: (1, 1, .5), (.5, 0, 1), (-1, -1, 0), (0, 0, 1)
+        assert r.path == 2.0 + 1.0 + 2.0 + 0.0
+        # east 2, then heading north: +1, then -2 north: net (2, -1)
+        assert abs(r.displacement - np.hypot(2.0, -1.0)) < 1e-12
+        assert r.backward == 0.25 and r.mean_vr == 0.0 and r.mean_abs_vr == 0.5
+        assert r.flip_rate == 0.0  # 1, 0, -1, 0: the sign never flips between neighbours
+        assert r.min_obstacle == (0.5 + 1.0 + 0.0 + 1.0) / 4
+
+
+def test_flip_rate_counts_sign_changes_between_consecutive_ticks():
+    sums = np.zeros((1, behaviour.SLOTS))
+    for v_r in (0.5, -0.5, -0.25, 0.75, 0.1):
+        behaviour.observe(sums, [True], [[1.0] * 8 + [1.0, v_r]], 8, 8, 1.0, 0.1)
+    assert behaviour.describe(sums[0])[5] == 2 / 4
+
+
+def test_pool_and_parent_generation_name_the_genome_selected():
+    cfg = RobotConfig(evaluation_ticks=4, evaluation_jitter=0, listening_ticks=2)
+    for seed in range(10):
+        b = batch([0], selection="random", config=cfg, seed=seed, total=4)
+        finished = []
+        for t in range(7):
+            finished += b.step(t, np.ones((1, 16)), np.zeros((1, 2)), np.array([1]))
+            if not b.evaluating[0]:
+                b.receive(np.zeros(2, dtype=np.int64), np.array([2, 3]), np.array([7, 4]),
+                          np.array([9.0, 2.0]), np.zeros((2, 38)))
+        (r,) = finished
+        assert r.pool == (PoolEntry(2, 7, 9.0), PoolEntry(3, 4, 2.0))
+        assert (r.parent, r.parent_generation) in {(0, 0), (2, 7), (3, 4)}
+        assert r.pool_rows()[-1] == (0, 0, 0, 0, 4.0)
+
+
+def test_an_inactive_isolated_robot_waits_still_until_it_hears_a_genome():
+    cfg = RobotConfig(evaluation_ticks=4, evaluation_jitter=0, listening_ticks=2,
+                      isolated="inactive")
+    b = batch([0], config=cfg, total=2)
+    finished = []
+    for t in range(20):
+        finished += b.step(t, np.ones((1, 16)), np.zeros((1, 2)), np.array([0]))
+        if t >= 4:
+            assert not b.evaluating[0] and np.all(b.actions[0] == 0.0)
+    assert finished == []  # ticks 4..19 listening: nothing heard, no selection
+    b.receive(np.zeros(1, dtype=np.int64), np.array([1]), np.array([3]), np.array([9.0]),
+              np.ones((1, 38)))
+    (r,) = b.step(20, np.ones((1, 16)), np.zeros((1, 2)), np.array([0]))
+    assert r.end_tick == 20 and (r.parent, r.parent_generation) == (1, 3) and r.heard == 2
+    assert b.evaluating[0]
+    keep = batch([0], config=RobotConfig(evaluation_ticks=4, evaluation_jitter=0,
+                                         listening_ticks=2), total=2)
+    done = []
+    for t in range(7):
+        done += keep.step(t, np.ones((1, 16)), np.zeros((1, 2)), np.array([0]))
+    assert [(r.end_tick, r.parent) for r in done] == [(6, 0)]  # the article's rule keeps its own

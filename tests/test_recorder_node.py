@@ -9,6 +9,7 @@ import numpy as np
 from analysis.live.recorder import RecorderNode
 from comms import protocol as P
 from comms.runconfig import RunConfig
+from tests.helpers import telemetry
 
 N = 4
 
@@ -92,8 +93,7 @@ def test_a_telemetry_its_flags_did_not_announce_is_kept_and_a_state_with_nan_is_
         recorder.handle("state", keys.state, state(t), None)  # nobody announced: ticks 0..4 close
     assert recorder.written_through == 4
     for generation, end in ((0, 3), (1, 5)):
-        recorder.handle("telemetry", key, P.Telemetry(2, generation, 0, end, 1.5, 2, 1, 1)
-                        .encode(), None)
+        recorder.handle("telemetry", key, telemetry(2, generation, 0, end, 1.5, 2, 1, 1), None)
     recorder.handle("state", keys.state, state(6), None)
     recorder.close()
     lines = (tmp_path / "generations.csv").read_text().splitlines()

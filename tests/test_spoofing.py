@@ -17,7 +17,7 @@ from comms import protocol as P
 from comms.session import open_session, publisher
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
-from tests.helpers import listening, robot_credential, wait_for
+from tests.helpers import listening, robot_credential, telemetry, wait_for
 
 STEPS = 1500
 
@@ -74,7 +74,7 @@ def test_forged_robot_and_world_messages_change_nothing(tmp_path, security):
                 acts[i].put(P.encode_act(t, i, P.BROADCAST_SENT, 1.0, 1.0))
                 casts[i].put(P.encode_broadcast(t, i, 0, 1e9, [5.0] * 38))
                 if t % 100 == 0:
-                    tele[i].put(P.Telemetry(i, 0, 0, t, 1e9, i, 1, 1).encode())
+                    tele[i].put(telemetry(i, 0, 0, t, 1e9, i, 1, 1))
 
         sub = session.declare_subscriber(clock, on_tick)
         _, stderr = proc.communicate(timeout=240)

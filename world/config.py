@@ -2,6 +2,13 @@
 
 from dataclasses import dataclass, field
 
+from comms.tasks import RAY_LAYOUTS
+
+MOTORS = ("signed", "forward")
+"""How the body actuates the commanded v_t: "signed" (the article's robot: v_t in [-1, 1], it
+drives backwards as well as forwards) or "forward" (v_t clipped to [0, 1]: forward-only motors,
+which break the body's front/back symmetry, docs/parameters.md)."""
+
 
 @dataclass(frozen=True)
 class WorldConfig:
@@ -9,7 +16,9 @@ class WorldConfig:
 
     food_rays_through_walls: food rays see food behind walls (true, the default: the article does
     not say, and food sensors are not obstacle sensors); false stops a food ray at the first wall.
-    Robots never hide food from food rays."""
+    Robots never hide food from food rays.
+    motors: see MOTORS. ray_layout: the directions of each sensor group's rays, "even" (the
+    article's: every 45 degrees) or "front" (e-puck-like, more rays forward); see RAY_LAYOUTS."""
 
     width: float = field(default=1400.0, metadata={"min": 100.0, "max": 1e6})
     height: float = field(default=800.0, metadata={"min": 100.0, "max": 1e6})
@@ -21,3 +30,5 @@ class WorldConfig:
     max_turn_deg: float = field(default=30.0, metadata={"min": 0.1, "max": 180.0})
     interior_walls: bool = True
     food_rays_through_walls: bool = True
+    motors: str = field(default="signed", metadata={"choices": MOTORS})
+    ray_layout: str = field(default="even", metadata={"choices": tuple(RAY_LAYOUTS)})

@@ -6,7 +6,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-from comms.tasks import N_RAYS, Task
+from comms.tasks import Task, ray_angles
 from world import arena, sensors
 from world.config import WorldConfig
 
@@ -34,6 +34,7 @@ class World:
         self.tick = 0
         self.walls = arena.walls(config)
         self.max_turn = math.radians(config.max_turn_deg)
+        self._v_t_min = 0.0 if config.motors == "forward" else -1.0
         r, rf = config.robot_radius, config.food_radius
         self.cell = r + config.sensor_range + max(r, rf)
         self.nx = int(config.width // self.cell) + 1
@@ -45,7 +46,7 @@ class World:
         self._food_start = np.zeros(cells, dtype=np.int64)
         self._food_order = np.zeros(max(n_food, 1), dtype=np.int64)
         self._collected_by = np.full(n_food, -1, dtype=np.int64)
-        angles = np.arange(N_RAYS) * (2 * math.pi / N_RAYS)
+        angles = np.array(ray_angles(config.ray_layout))
         self._ray_cos = np.cos(angles)
         self._ray_sin = np.sin(angles)
 
@@ -132,7 +133,7 @@ class World:
     def step(self, actions: np.ndarray) -> None:
         """Apply (N, 2) commands for one tick, collide, collect and respawn food, then sense."""
         sensors.command_velocities(actions, self.angles, self.config.max_speed, self.max_turn,
-                                   self._velocity_records)
+                                   self._v_t_min, self._velocity_records)
         pb.set_space_bodies(self.space, _VELOCITY, self._velocity_buffer)
         self.space.step(1.0)
         self._pose_buffer.clear()

@@ -2,9 +2,10 @@
 
 Rays start at the robot's centre; the reading is the distance from the robot's rim to the
 first hit, divided by the sensor range (1.0 = nothing in range, 0.0 = touching). Ray k points
-at heading + k * 360/n_rays degrees. Obstacles are walls (zero-thickness segments) and other
-robots (discs); food rays see only food discs. Candidate discs come from a uniform grid whose
-cell is at least the sensing reach, so a robot looks at its 3 x 3 neighbourhood only.
+at heading + the k-th angle of the world's ray layout (comms.tasks.RAY_LAYOUTS). Obstacles are
+walls (zero-thickness segments) and other robots (discs); food rays see only food discs.
+Candidate discs come from a uniform grid whose cell is at least the sensing reach, so a robot
+looks at its 3 x 3 neighbourhood only.
 
 All parameters are arguments (a cached kernel bakes imported globals in as constants).
 """
@@ -207,10 +208,11 @@ def collect_food(positions: np.ndarray, food: np.ndarray, robot_radius: float, f
 
 @njit(cache=True)
 def command_velocities(actions: np.ndarray, angles: np.ndarray, max_speed: float, max_turn: float,
-                       records: np.ndarray) -> None:
-    """Write (vx, vy, w) per robot into pymunk batch records (rows beyond N are left zero)."""
+                       v_t_min: float, records: np.ndarray) -> None:
+    """Write (vx, vy, w) per robot into pymunk batch records (rows beyond N are left zero); the
+    commanded v_t is clipped to [v_t_min, 1] (-1: signed motors, 0: forward-only), v_r to [-1, 1]."""
     for i in range(actions.shape[0]):
-        vt = min(1.0, max(-1.0, actions[i, 0])) * max_speed
+        vt = min(1.0, max(v_t_min, actions[i, 0])) * max_speed
         vr = min(1.0, max(-1.0, actions[i, 1])) * max_turn
         records[i, 0] = np.cos(angles[i]) * vt
         records[i, 1] = np.sin(angles[i]) * vt

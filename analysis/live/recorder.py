@@ -19,7 +19,6 @@ import numpy as np
 import zenoh
 
 from analysis.rundir import (
-    GENERATION_COLUMNS,
     RECORDS,
     GenerationsWriter,
     SwarmFitness,
@@ -28,6 +27,7 @@ from analysis.rundir import (
 )
 from comms import auth, runfile, tasks
 from comms import protocol as P
+from comms.generation import GenerationRecord
 from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, router_lost
 from robot.config import RobotConfig
@@ -47,10 +47,9 @@ class RecorderNode:
         self.observer = observer
         self.foraging = tasks.task(run.task).food
         self.incarnations = run.restart_robots
-        columns = GENERATION_COLUMNS + (("incarnation",) if self.incarnations else ())
-        self.writer = GenerationsWriter(self.out / "generations.csv", columns)
+        self.writer = GenerationsWriter(self.out, lives=self.incarnations)
         self.swarm = SwarmFitness(self.n)
-        self.rows: dict[int, dict[int, P.Telemetry]] = {}
+        self.rows: dict[int, dict[int, GenerationRecord]] = {}
         self.expected: dict[int, set[int]] = {}
         self.written_through = -1
         self.end: dict | None = None
@@ -91,7 +90,7 @@ class RecorderNode:
             return
         try:
             if tag == "telemetry":
-                self._on_telemetry(key, P.Telemetry.decode(payload))
+                self._on_telemetry(key, P.Telemetry.decode(payload).record)
             elif tag == "state":
                 self._on_state(payload)
             elif tag == "inbox":
@@ -127,7 +126,7 @@ class RecorderNode:
         except P.MalformedMessage:
             self.malformed += 1
 
-    def _on_telemetry(self, key: str, t: P.Telemetry) -> None:
+    def _on_telemetry(self, key: str, t: GenerationRecord) -> None:
         self.received["telemetry"] += 1
         if t.robot != self.keys.robot_id(key) or t.robot >= self.n:
             self.foreign += 1
@@ -178,8 +177,8 @@ class RecorderNode:
             del self.expected[t]
             self.written_through = t
 
-    def _write(self, records: list[P.Telemetry]) -> None:
-        accepted, rows = [], []
+    def _write(self, records: list[GenerationRecord]) -> None:
+        accepted, lives = [], []
         for r in records:  # a row out of its robot's sequence is garbage: never written
             try:
                 life = self.swarm.add(r.robot, r.generation, r.fitness, lives=self.incarnations)
@@ -187,10 +186,10 @@ class RecorderNode:
                 self.malformed += 1
                 continue
             accepted.append(r)
-            rows.append(r.row() + ((life,) if self.incarnations else ()))
+            lives.append(life)
         if not accepted:
             return
-        self.writer.write(rows)
+        self.writer.write(accepted, lives if self.incarnations else ())
         for r in accepted:
             if self.observer is not None:
                 self.observer.generation(r.robot, r.generation, r.end_tick, r.fitness)

@@ -41,7 +41,6 @@ one annotation context (``CLASSES``), which is also the legend:
 from __future__ import annotations
 
 import logging
-import math
 import socket
 import time
 import urllib.parse
@@ -55,7 +54,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from comms.runconfig import RunConfig
-from comms.tasks import N_RAYS
+from comms.tasks import ray_angles
 from world.config import WorldConfig
 
 log = logging.getLogger(__name__)
@@ -173,9 +172,10 @@ def strips_array(strips: np.ndarray) -> pa.Array:
 
 
 def ray_segments(positions: np.ndarray, angles: np.ndarray, activations: np.ndarray,
-                 robot_radius: float, sensor_range: float) -> np.ndarray:
-    """Rays as segments (..., N, 8, 2, 2): rim to rim + activation * range, ray k at angle + k*45deg."""
-    a = angles[..., None] + np.arange(N_RAYS) * (2.0 * math.pi / N_RAYS)
+                 robot_radius: float, sensor_range: float, layout: str = "even") -> np.ndarray:
+    """Rays as segments (..., N, 8, 2, 2): rim to rim + activation * range, ray k at angle + the
+    k-th direction of the world's ray layout."""
+    a = angles[..., None] + np.array(ray_angles(layout))
     unit = np.stack((np.cos(a), np.sin(a)), axis=-1)
     start = positions[..., None, :] + robot_radius * unit
     end = start + (np.clip(activations, 0.0, 1.0) * sensor_range)[..., None] * unit
@@ -273,7 +273,7 @@ class Recording:
     def __init__(self, path: Path, *, config_toml: str, walls: np.ndarray, robot_radius: float,
                  food_radius: float, n_robots: int, every: int = DEFAULT_EVERY,
                  record_rays: bool = False, sensor_range: float = WorldConfig.sensor_range,
-                 live: bool = False,
+                 ray_layout: str = WorldConfig.ray_layout, live: bool = False,
                  live_url: str | None = None, application_id: str = "swarmevo",
                  chunk_rows: int = 512, flush_seconds: float = 2.0, trail_ticks: int | None = None) -> None:
         """Open ``path`` for writing and, with ``live``, also stream to a running viewer at ``live_url``.
@@ -292,6 +292,7 @@ class Recording:
         self.robot_radius = float(robot_radius)
         self.food_radius = float(food_radius)
         self.sensor_range = float(sensor_range)
+        self.ray_layout = ray_layout
         self.record_rays = bool(record_rays)
         self.chunk_rows = int(chunk_rows)
         self.flush_seconds = float(flush_seconds)
@@ -533,7 +534,8 @@ class Recording:
             for entity, act in ((OBSTACLE_RAYS, obstacle_rays), (FOOD_RAYS, food_rays)):
                 self._ray_rows[entity].append(np.zeros((0, 2, 2), dtype=np.float32) if act is None else y_up(
                     ray_segments(np.asarray(positions), np.asarray(angles), np.asarray(act),
-                                 self.robot_radius, self.sensor_range).reshape(-1, 2, 2), m))
+                                 self.robot_radius, self.sensor_range, self.ray_layout)
+                    .reshape(-1, 2, 2), m))
         if self._rows == self.chunk_rows or time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush(fitness=len(self._fitness) >= 8 * self.n_robots)
 
@@ -674,4 +676,5 @@ def open_recording(run, world, config_toml: str, walls, out: Path) -> Recording:
     return Recording(Path(out) / RECORDING_FILE, config_toml=config_toml, walls=walls,
                      robot_radius=world.robot_radius, food_radius=world.food_radius,
                      n_robots=run.robots, every=run.record_every, record_rays=run.record_rays,
-                     sensor_range=world.sensor_range, live=run.record_live)
+                     sensor_range=world.sensor_range, ray_layout=world.ray_layout,
+                     live=run.record_live)
