@@ -27,7 +27,8 @@ arena units (max_speed per tick at full speed) and radians (max_turn per tick)
 - path: odometric path length, the sum of |v_t| * max_speed.
 - displacement: odometric net displacement, |sum of v_t * max_speed along the heading|, the
   heading dead-reckoned from v_r * max_turn; exact while nothing pushes the robot sideways.
-- backward: the share of its evaluation ticks with v_t < 0 (driving backwards).
+- backward: the share of its evaluation ticks with v_t < 0 (moving backwards: driving so, or,
+  with forward-only motors, pushed back in a collision).
 - mean_vr, mean_abs_vr: the mean of v_r and of |v_r| (normalised, in [-1, 1] and [0, 1]).
 - flip_rate: the share of consecutive evaluation ticks on which v_r changed sign.
 - min_obstacle: the mean over its evaluation ticks of the minimum obstacle-ray activation

@@ -195,9 +195,11 @@ def inbox_row(genes: int) -> Layout:
 
 
 TELEMETRY_LAYOUT = _message(*((name, "f8" if kind is float else "u4")
-                              for name, kind in generation.TYPES.items()), ("incarnation", "u4"))
-"""TELEMETRY's fixed part: the generation record's columns by name, then the sender's incarnation;
-then `count` POOL_ENTRY rows, the genomes its robot heard (comms/generation.py)."""
+                              for name, kind in generation.TYPES.items()), ("incarnation", "u4"),
+                             ("pad", "u4"))
+"""TELEMETRY's fixed part: the generation record's columns by name, then the sender's incarnation
+and a zero pad (so the pool's f64s stay 8-aligned); then `count` POOL_ENTRY rows, the genomes
+its robot heard (comms/generation.py)."""
 POOL_ENTRY = Layout(("sender", "u4"), ("generation", "u4"), ("fitness", "f8"))
 STATE_HEAD = Layout(("n_food", "u4"), ("reserved", "u4"))  # after the header
 MAX_GENES = 65535
@@ -504,7 +506,7 @@ class Telemetry:
     def encode(self) -> bytes:
         r = self.record
         head = TELEMETRY_LAYOUT.struct.pack(VERSION, Kind.TELEMETRY, len(r.pool), r.end_tick,
-                                            *r.row(), self.incarnation)
+                                            *r.row(), self.incarnation, 0)
         pack = POOL_ENTRY.struct.pack
         return head + b"".join(pack(*entry) for entry in r.pool)
 
@@ -515,14 +517,18 @@ class Telemetry:
         if len(payload) != head + n * entry:
             raise MalformedMessage(f"TELEMETRY: {len(payload)} bytes, expected {head + n * entry} "
                                    f"for {n} pool entries")
-        values = TELEMETRY_LAYOUT.struct.unpack_from(payload)[4:]
-        columns, incarnation = values[:-1], values[-1]
+        values = TELEMETRY_LAYOUT.struct.unpack_from(payload)
+        columns, incarnation = values[4:-2], values[-2]
         pool = tuple(PoolEntry(*POOL_ENTRY.struct.unpack_from(payload, head + k * entry))
                      for k in range(n))
         if not all(math.isfinite(v) for v in columns if type(v) is float) or \
                 not all(math.isfinite(e.fitness) for e in pool):
             raise MalformedMessage("TELEMETRY: non-finite value")
-        return Telemetry(GenerationRecord(*columns, pool=pool), incarnation)
+        record = GenerationRecord(*columns, pool=pool)
+        if record.heard != n + 1 or record.end_tick != values[3]:
+            raise MalformedMessage(f"TELEMETRY: heard {record.heard} with {n} pool entries, or "
+                                   f"end_tick {record.end_tick} at tick {values[3]}")
+        return Telemetry(record, incarnation)
 
 
 # -- STATE -----------------------------------------------------------------------------------

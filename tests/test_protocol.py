@@ -4,6 +4,7 @@ Unit tests only: no zenoh session, no network.
 """
 
 import math
+import re
 import struct
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from comms import protocol as P
+from comms.generation import COLUMNS, GenerationRecord, PoolEntry
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
 S_FORAGING, S_NAVIGATION = 16, 8
@@ -52,9 +54,16 @@ def sample_inbox(rng: np.random.Generator, deliveries: int = 3,
                    genomes=rng.normal(0.0, 1.0, (deliveries, genes)))
 
 
+def sample_record(pool: tuple = ((27, 2, 50.0), (4, 3, -1.5))) -> GenerationRecord:
+    return GenerationRecord(robot=11, generation=3, start_tick=4000, end_tick=6123, fitness=42.5,
+                            parent=27, heard=len(pool) + 1, chosen_rank=2, parent_generation=2,
+                            path=1500.25, displacement=210.5, backward=0.25, mean_vr=-0.125,
+                            mean_abs_vr=0.5, flip_rate=0.0625, min_obstacle=0.75,
+                            pool=tuple(PoolEntry(*e) for e in pool))
+
+
 def sample_telemetry() -> P.Telemetry:
-    return P.Telemetry(robot=11, generation=3, start_tick=4000, end_tick=6123, fitness=42.5,
-                       parent=27, heard=6, chosen_rank=2, incarnation=2)
+    return P.Telemetry(sample_record(), incarnation=2)
 
 
 def sample_state(rng: np.random.Generator, n: int = 5, food: int = 4) -> P.State:
@@ -205,10 +214,17 @@ def test_lost_of_a_large_window_is_split_and_a_single_one_is_bounded():
         P.Lost(9, senders[:2], receivers[:3]).encode()
 
 
-def test_telemetry_round_trip():
-    t = sample_telemetry()
+@pytest.mark.parametrize("pool", [(), ((27, 2, 50.0),), ((27, 2, 50.0), (4, 3, -1.5), (9, 0, 0.0))])
+def test_telemetry_round_trip(pool):
+    t = P.Telemetry(sample_record(pool), incarnation=2)
     assert P.Telemetry.decode(t.encode()) == t
-    assert P.Telemetry.decode(t.encode()).row() == t.row()
+    assert P.Telemetry.decode(t.encode()).record.row() == t.record.row()
+
+
+def test_telemetry_layout_follows_the_record_by_name():
+    """TELEMETRY's fields are the generation record's columns, by name and in order."""
+    names = P.TELEMETRY_LAYOUT.names
+    assert names[4:-2] == COLUMNS and names[-2:] == ("incarnation", "pad")
 
 
 @pytest.mark.parametrize("n,food", [(5, 4), (8, 0), (1, 150), (50, 150), (0, 0)])
@@ -276,7 +292,7 @@ def test_one_extra_byte_is_malformed(name, payload, decode):
 @pytest.mark.parametrize("name,payload,decode", ALL, ids=IDS)
 def test_wrong_version_is_malformed(name, payload, decode):
     decode(payload)  # the unchanged payload decodes
-    for version in (0, 2, 255):
+    for version in sorted({0, 1, P.VERSION - 1, P.VERSION + 1, 255} - {P.VERSION}):
         with pytest.raises(P.MalformedMessage, match="version"):
             decode(bytes([version]) + payload[1:])
 
@@ -304,6 +320,7 @@ def test_count_disagreeing_with_length_is_malformed(rng):
     cases = [(sample_sense(rng).encode(), P.Sense.decode),
              (sample_broadcast(rng).encode(), P.Broadcast.decode),
              (sample_inbox(rng).encode(), P.Inbox.decode),
+             (sample_telemetry().encode(), P.Telemetry.decode),
              (sample_state(rng).encode(), P.State.decode)]
     for payload, decode in cases:
         count = struct.unpack_from("<H", payload, 2)[0]
@@ -331,7 +348,11 @@ def float_fields(rng: np.random.Generator) -> list[tuple[str, bytes, int, int, o
         ("inbox", sample_inbox(rng, 2).encode(), 24, 1 + g, P.Inbox.decode),
         ("inbox-second-row", sample_inbox(rng, 2).encode(), 24 + 16 + 8 * g, 1 + g,
          P.Inbox.decode),
-        ("telemetry", sample_telemetry().encode(), 24, 1, P.Telemetry.decode),
+        ("telemetry-fitness", sample_telemetry().encode(), 24, 1, P.Telemetry.decode),
+        ("telemetry-descriptors", sample_telemetry().encode(), 48, 7, P.Telemetry.decode),
+        ("telemetry-pool-first", sample_telemetry().encode(), 112 + 8, 1, P.Telemetry.decode),
+        ("telemetry-pool-second", sample_telemetry().encode(), 112 + 16 + 8, 1,
+         P.Telemetry.decode),
         ("state", sample_state(rng, 5, 4).encode(), 16 + 8, 5 * 3 + 4 * 2, P.State.decode),
     ]
 
@@ -354,7 +375,7 @@ def reference_broadcast_ok(payload: bytes, genes: int) -> bool:
         return False
     version, kind, count = struct.unpack_from("<BBH", payload)
     floats = struct.unpack_from(f"<{1 + genes}d", payload, 16)
-    return (version, kind, count) == (1, 3, genes) and all(map(math.isfinite, floats))
+    return (version, kind, count) == (2, 3, genes) and all(map(math.isfinite, floats))
 
 
 def test_broadcasts_decoded_at_once_keep_exactly_the_valid_ones(rng):
@@ -364,7 +385,7 @@ def test_broadcasts_decoded_at_once_keep_exactly_the_valid_ones(rng):
         p = bytearray(P.Broadcast(i, i % 50, i // 50, float(i), rng.normal(0, 1, g)).encode())
         flaw = i % 6
         if flaw == 1:
-            p[0] = 2
+            p[0] = 1  # the previous version
         elif flaw == 2:
             p[1] = P.Kind.ACT
         elif flaw == 3:
@@ -510,7 +531,9 @@ def test_header_is_8_bytes():
 
 def test_documented_sizes(rng):
     assert len(sample_act().encode()) == 32
-    assert len(sample_telemetry().encode()) == 48
+    for h in (0, 1, 2, 7):
+        pool = tuple((h + k, k, float(k)) for k in range(h))
+        assert len(P.Telemetry(sample_record(pool)).encode()) == 112 + 16 * h
     assert len(sample_sense(rng, S_FORAGING).encode()) == 24 + 8 * 18 == 40 + 8 * S_FORAGING
     assert len(sample_sense(rng, S_NAVIGATION).encode()) == 104
     assert len(sample_broadcast(rng, G_FORAGING).encode()) == 328 == 24 + 8 * G_FORAGING
@@ -534,13 +557,13 @@ def test_flag_values_and_kinds_as_documented():
     assert {k.name: int(k) for k in P.Kind} == {
         "SENSE": 1, "ACT": 2, "BROADCAST": 3, "INBOX": 4, "TELEMETRY": 5, "STATE": 6,
         "END": 7, "STATS": 8, "PROGRESS": 9, "LOST": 10}
-    assert P.VERSION == 1
+    assert P.VERSION == 2
     assert P.n_sensors("foraging") == S_FORAGING and P.n_sensors("navigation") == S_NAVIGATION
 
 
 def test_sense_layout_as_documented():
     sensors = np.arange(S_FORAGING) / 16.0
-    hand = (struct.pack("<BBHIIIII", 1, 1, S_FORAGING, 500, 12, 19, 2, 0)
+    hand = (struct.pack("<BBHIIIII", P.VERSION, 1, S_FORAGING, 500, 12, 19, 2, 0)
             + struct.pack(f"<{S_FORAGING}d", *sensors) + struct.pack("<dd", 0.25, -0.5))
     d = P.Sense.decoder(S_FORAGING)(hand)
     assert (d.tick, d.robot, d.flags, d.collected) == (500, 12, 19, 2)
@@ -549,7 +572,7 @@ def test_sense_layout_as_documented():
 
 
 def test_act_layout_as_documented():
-    hand = struct.pack("<BBHI", 1, 2, 0, 42) + struct.pack("<II", 7, 12) \
+    hand = struct.pack("<BBHI", P.VERSION, 2, 0, 42) + struct.pack("<II", 7, 12) \
         + struct.pack("<dd", 0.5, -0.25)
     assert P.Act.decode(hand) == P.Act(42, 7, 12, 0.5, -0.25)
     assert P.Act(42, 7, 12, 0.5, -0.25).encode() == hand
@@ -557,7 +580,7 @@ def test_act_layout_as_documented():
 
 def test_broadcast_layout_as_documented():
     genome = np.linspace(-1.0, 1.0, G_NAVIGATION)
-    hand = (struct.pack("<BBHI", 1, 3, G_NAVIGATION, 8) + struct.pack("<IId", 5, 2, 3.5)
+    hand = (struct.pack("<BBHI", P.VERSION, 3, G_NAVIGATION, 8) + struct.pack("<IId", 5, 2, 3.5)
             + struct.pack(f"<{G_NAVIGATION}d", *genome))
     d = P.Broadcast.decode(hand)
     assert (d.tick, d.sender, d.generation, d.fitness) == (8, 5, 2, 3.5)
@@ -568,7 +591,7 @@ def test_broadcast_layout_as_documented():
 def test_inbox_layout_as_documented():
     g = 3
     rows = [(4, 1, 2.5, (0.1, 0.2, 0.3)), (8, 0, -1.0, (1.0, 2.0, 3.0))]
-    hand = struct.pack("<BBHI", 1, 4, len(rows), 31) + struct.pack("<II", 6, g)
+    hand = struct.pack("<BBHI", P.VERSION, 4, len(rows), 31) + struct.pack("<II", 6, g)
     for sender, generation, fitness, genome in rows:
         hand += struct.pack("<IId", sender, generation, fitness) + struct.pack("<3d", *genome)
     d = P.Inbox.decode(hand)
@@ -581,19 +604,43 @@ def test_inbox_layout_as_documented():
 
 
 def test_lost_layout_as_documented():
-    hand = struct.pack("<BBHI", 1, 10, 2, 74) + struct.pack("<II", 3, 9) + struct.pack("<II", 12, 0)
+    hand = struct.pack("<BBHI", P.VERSION, 10, 2, 74) + struct.pack("<II", 3, 9) \
+        + struct.pack("<II", 12, 0)
     d = P.Lost.decode(hand)
     assert d.tick == 74 and d.senders.tolist() == [3, 12] and d.receivers.tolist() == [9, 0]
     assert P.Lost(74, np.array([3, 12]), np.array([9, 0])).encode() == hand
 
 
+DOCUMENTED_TELEMETRY = P.Telemetry(GenerationRecord(
+    robot=3, generation=1, start_tick=700, end_tick=900, fitness=12.0, parent=8, heard=2,
+    chosen_rank=1, parent_generation=0, path=310.0, displacement=20.5, backward=0.5, mean_vr=0.25,
+    mean_abs_vr=0.75, flip_rate=0.125, min_obstacle=0.875, pool=(PoolEntry(8, 0, 14.0),)))
+"""The TELEMETRY of the doc's §5 table and §14 example: one pool entry, incarnation 0."""
+
+
 def test_telemetry_layout_as_documented():
-    hand = struct.pack("<BBHI", 1, 5, 0, 900) + struct.pack("<IIII", 3, 1, 700, 900) \
-        + struct.pack("<d", 12.0) + struct.pack("<IIII", 8, 4, 0, 3)
-    t = P.Telemetry(robot=3, generation=1, start_tick=700, end_tick=900, fitness=12.0,
-                    parent=8, heard=4, chosen_rank=3)
-    assert P.Telemetry.decode(hand) == t
-    assert t.encode() == hand
+    hand = struct.pack("<BBHI", P.VERSION, 5, 1, 900) + struct.pack("<IIII", 3, 1, 700, 900) \
+        + struct.pack("<d", 12.0) + struct.pack("<IIII", 8, 2, 1, 0) \
+        + struct.pack("<7d", 310.0, 20.5, 0.5, 0.25, 0.75, 0.125, 0.875) + struct.pack("<II", 0, 0) \
+        + struct.pack("<IId", 8, 0, 14.0)
+    assert len(hand) == 112 + 16
+    assert P.TELEMETRY_LAYOUT.struct.format == "<BBHIIIIIdIIIIdddddddII"  # as §5 gives it
+    assert P.POOL_ENTRY.struct.format == "<IId"
+    assert P.Telemetry.decode(hand) == DOCUMENTED_TELEMETRY
+    assert DOCUMENTED_TELEMETRY.encode() == hand
+
+
+def test_telemetry_offsets_as_documented():
+    """The offsets of the doc's TELEMETRY table (§5), field by field."""
+    offsets = {"robot": 8, "generation": 12, "start_tick": 16, "end_tick": 20, "fitness": 24,
+               "parent": 32, "heard": 36, "chosen_rank": 40, "parent_generation": 44,
+               "path": 48, "displacement": 56, "backward": 64, "mean_vr": 72, "mean_abs_vr": 80,
+               "flip_rate": 88, "min_obstacle": 96, "incarnation": 104, "pad": 108}
+    fields = P.TELEMETRY_LAYOUT.dtype.fields
+    assert {name: fields[name][1] for name in offsets} == offsets
+    assert P.TELEMETRY_LAYOUT.size == 112 and P.POOL_ENTRY.size == 16
+    assert {n: f[1] for n, f in P.POOL_ENTRY.dtype.fields.items()} == \
+        {"sender": 0, "generation": 4, "fitness": 8}
 
 
 def test_state_layout_as_documented():
@@ -601,7 +648,7 @@ def test_state_layout_as_documented():
     flags = [17, 16, 0]
     poses = [(1.0, 2.0, 0.5), (3.0, 4.0, -0.5), (5.0, 6.0, 3.0)]
     food = [(10.0, 20.0), (30.0, 40.0)]
-    hand = (struct.pack("<BBHI", 1, 6, n, 5) + struct.pack("<II", f, 0) + bytes(flags)
+    hand = (struct.pack("<BBHI", P.VERSION, 6, n, 5) + struct.pack("<II", f, 0) + bytes(flags)
             + bytes(ceil8(n) - n) + struct.pack("<9d", *[v for p in poses for v in p])
             + struct.pack("<4d", *[v for p in food for v in p]))
     d = P.State.decode(hand)
@@ -613,17 +660,30 @@ def test_state_layout_as_documented():
 
 def test_json_layout_as_documented():
     payload = P.encode_json(P.Kind.PROGRESS, 9, {"tick": 10})
-    assert payload[:8] == struct.pack("<BBHI", 1, 9, 0, 9)
+    assert payload[:8] == struct.pack("<BBHI", P.VERSION, 9, 0, 9)
     assert payload[8:] == b'{"tick": 10}'
+
+
+def worked_examples() -> list[tuple[str, str]]:
+    """§14's examples: each code block's bytes, and the bytes column of the table that follows
+    it joined ("" without a table), both as space-separated hex."""
+    section = DOC.read_text().split("\n## 14. Worked examples\n", 1)[1]
+    parts = section.split("\n```\n")
+    return [(" ".join(block.split()),
+             " ".join(re.findall(r"^\| `([0-9a-f ]+)` \|", after, re.MULTILINE)))
+            for block, after in zip(parts[1::2], parts[2::2], strict=True)]
 
 
 def test_worked_example_in_the_doc_is_the_real_codec():
     act = P.Act(tick=42, robot=7, flags=P.BROADCAST_SENT, v_t=0.5, v_r=-0.25).encode()
     empty = P.Inbox(42, 3, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
                     np.zeros((0, G_FORAGING))).encode()
-    text = DOC.read_text()
-    assert act.hex(" ") in text
-    assert empty.hex(" ") in text
+    telemetry = DOCUMENTED_TELEMETRY.encode()
+    examples = worked_examples()
+    assert [block for block, _ in examples] == [m.hex(" ") for m in (act, empty, telemetry)]
+    for block, table in examples:
+        assert table in ("", block)  # a table's bytes column spells its block out, in order
+    assert [bool(table) for _, table in examples] == [True, False, True]
 
 
 # -- keys ------------------------------------------------------------------------------------
@@ -694,3 +754,14 @@ def test_keys_reject_bad_run_ids(run_id):
 @pytest.mark.parametrize("run_id", ["0a1b2c3d4e5f", "run-1", "my_run.2", "R"])
 def test_keys_accept_plain_run_ids(run_id):
     assert P.KeyExprs(run_id).root == f"swarmevo/{run_id}"
+
+
+def test_telemetry_whose_pool_or_tick_disagrees_with_its_record_is_malformed():
+    good = sample_telemetry()
+    for record in (good.record._replace(heard=good.record.heard + 1),
+                   good.record._replace(end_tick=good.record.end_tick + 1)):
+        payload = bytearray(P.Telemetry(record, 2).encode())
+        if record.end_tick != good.record.end_tick:
+            payload[4:8] = good.record.end_tick.to_bytes(4, "little")  # header tick kept
+        with pytest.raises(P.MalformedMessage):
+            P.Telemetry.decode(bytes(payload))
