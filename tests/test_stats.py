@@ -3,9 +3,19 @@
 import itertools
 
 import pytest
-from scipy.stats import mannwhitneyu
+from scipy.stats import PermutationMethod, mannwhitneyu
 
-from analysis.offline.stats import a12, compare_selections, holm, mann_whitney, p_method, pairwise_tests
+from analysis.offline.stats import (
+    PERMUTATION_RESAMPLES,
+    PERMUTATION_SEED,
+    a12,
+    compare_selections,
+    holm,
+    mann_whitney,
+    mode_share,
+    p_method,
+    pairwise_tests,
+)
 
 
 def _u_by_counting(a, b):
@@ -95,3 +105,49 @@ def test_holm_adjusts_step_down():
     assert [t["p_holm"] for t in tests] == pytest.approx(holm([t["p_value"] for t in tests]))
     assert all(t["p_holm"] >= t["p_value"] for t in tests)
     assert {t["p_method"] for t in tests} == {"exact"} and tests[0]["A12"] == 0.0
+
+
+def test_a_pooled_sample_mostly_one_value_is_tested_by_permutation():
+    """59 of 60 values equal, as g_f of Rank against Random: U is 465 or 435 with probability 1/2
+    each, both as far from its mean 450, so the exact two-sided p is 1; the normal approximation
+    gives 0.33."""
+    a, b = [251.0] * 30, [251.0] * 29 + [200.0]
+    assert mode_share(a, b) == pytest.approx(59 / 60)
+    u, p, method = mann_whitney(a, b)
+    assert (u, method) == (_u_by_counting(a, b), "permutation")
+    assert p == pytest.approx(1.0, abs=0.03)
+    assert mannwhitneyu(a, b, alternative="two-sided").pvalue == pytest.approx(0.334, abs=1e-3)
+    assert mann_whitney(list(a), list(b)) == (u, p, method)  # the same p on every call
+
+
+def test_a_tied_block_does_not_hide_a_real_difference():
+    """Half of b reaches a target that no run of a reaches: 45 of 60 values tied at the horizon."""
+    a = [251.0] * 30
+    b = [251.0] * 15 + [100.0 + 5 * k for k in range(15)]
+    u, p, method = mann_whitney(a, b)
+    assert method == "permutation" and p < 1e-3
+    reference = mannwhitneyu(a, b, alternative="two-sided", method=PermutationMethod(
+        n_resamples=PERMUTATION_RESAMPLES, random_state=PERMUTATION_SEED))
+    assert (u, p) == (reference.statistic, reference.pvalue)
+    assert [t["p_method"] for t in pairwise_tests({"rank": a, "tournament": b})] == ["permutation"]
+
+
+def test_the_permutation_rule_needs_more_than_half_of_the_pool_tied():
+    quarter = [0.0] * 15 + [float(k) for k in range(1, 16)]
+    other = [float(k) for k in range(16, 46)]
+    assert mode_share(quarter, other) == 0.25 and p_method(quarter, other) == "asymptotic"
+    assert p_method([0.0] * 30, other) == "asymptotic"  # 30 of 60: not more than half
+    assert p_method([0.0] * 30, [0.0] + other[1:]) == "permutation"  # 31 of 60
+    assert p_method([5.0] * 4, [5.0] * 4) == "permutation"  # all equal: p = 1
+    assert mann_whitney([5.0] * 4, [5.0] * 4)[1] == 1.0
+    assert p_method([5.0], [5.0] * 4) == "asymptotic"  # scipy cannot permute a sample of one
+
+
+def test_untied_and_lightly_tied_pairs_keep_their_method_and_p():
+    untied = (list(range(6)), [2.5, 7, 8, 9]), (list(range(30)), [x + 0.5 for x in range(30)])
+    for (a, b), method in zip(untied, ("exact", "asymptotic"), strict=True):
+        assert mann_whitney(a, b) == (mannwhitneyu(a, b, alternative="two-sided").statistic,
+                                      mannwhitneyu(a, b, alternative="two-sided").pvalue, method)
+    a, b = [1.0, 2.0, 2.0, 3.0, 4.0, 5.0], [2.0, 6.0, 7.0, 8.0]  # 3 of 10 tied: as before
+    assert mann_whitney(a, b) == (mannwhitneyu(a, b).statistic, mannwhitneyu(a, b).pvalue,
+                                  "asymptotic")

@@ -4,6 +4,23 @@ For one condition (a group of comparable runs) and one measure, every pair of se
 is tested; a difference is significant when the raw two-sided p < ALPHA (the 1 % level, i.e. 99 %
 confidence), as in the study. Beside it: the Vargha-Delaney A12 effect size, the p-value method
 scipy used, and Holm's step-down adjustment of the condition's and measure's pairs.
+
+How p is computed (`p_method`), a rule fixed before it was applied to any study's data:
+
+- "permutation" when the most common value makes up more than half of the pooled sample (TIE_SHARE).
+  This happens to g_f and f_a when few runs reach the target: g_f then sits at the horizon's
+  last generation and f_a at 0 (59 of the 60 values in the study's Rank against Random). The
+  null distribution of U is then concentrated on a few widely spaced values, set by how the
+  tied block splits between the two samples, and the normal approximation is wrong there: with
+  59 of 60 values equal the exact two-sided p is 1 and the approximation gives 0.33. p is
+  scipy's permutation p (PermutationMethod, PERMUTATION_RESAMPLES resamples, a fixed seed, so
+  it is the same on every call; an exact enumeration when the arrangements are fewer). The cut
+  at one half is a judgement, not derived: it is the simplest one that catches these collapsed
+  measures and leaves continuous ones (f_c and f_b, which have few or no ties) as they were.
+  scipy permutes samples of at least two values; a sample of one keeps the rule below.
+- otherwise scipy's "auto" rule, made explicit (EXACT_MAX): "exact" when one sample has at most
+  8 values and no value is tied, "asymptotic" (normal approximation with tie and continuity
+  correction) otherwise.
 """
 
 from __future__ import annotations
@@ -12,17 +29,37 @@ from collections.abc import Mapping, Sequence
 from itertools import combinations
 
 import numpy as np
-from scipy.stats import mannwhitneyu
+from scipy.stats import PermutationMethod, mannwhitneyu
 
 ALPHA = 0.01
 EXACT_MAX = 8
 """scipy's "auto" rule, made explicit so the report can name it: the exact distribution of U when
 one sample has at most 8 values and there are no ties, the normal approximation (with tie and
 continuity correction) otherwise."""
+TIE_SHARE = 0.5
+"""A pooled sample whose most common value makes up more than this share is tested by permutation
+(module docstring: why)."""
+PERMUTATION_RESAMPLES = 9_999
+"""Resamples of a permutation p (scipy's default; about 0.1 s a test of 60 values): the two-sided p
+is twice the smaller one-sided estimate, so its smallest value is 2 / (9,999 + 1) = 2e-4 and its
+Monte Carlo standard error is below 0.01 (about 0.0014 near p = 0.01)."""
+PERMUTATION_SEED = 0
+"""The permutation p's fixed seed: the same samples give the same p on every call."""
+
+
+def mode_share(a: Sequence[float], b: Sequence[float]) -> float:
+    """The share of the pooled sample taken by its most common value (1 when all are equal)."""
+    values = np.concatenate([np.asarray(a, float), np.asarray(b, float)])
+    if values.size == 0:
+        return 0.0
+    return float(np.unique(values, return_counts=True)[1].max() / values.size)
 
 
 def p_method(a: Sequence[float], b: Sequence[float]) -> str:
-    """'exact' or 'asymptotic': how the p-value of a and b is computed (EXACT_MAX)."""
+    """'permutation', 'exact' or 'asymptotic': how the p-value of a and b is computed
+    (TIE_SHARE, then EXACT_MAX)."""
+    if mode_share(a, b) > TIE_SHARE and min(len(a), len(b)) >= 2:  # scipy permutes 2 or more
+        return "permutation"
     values = np.concatenate([np.asarray(a, float), np.asarray(b, float)])
     ties = np.unique(values).size < values.size
     return "exact" if min(len(a), len(b)) <= EXACT_MAX and not ties else "asymptotic"
@@ -31,7 +68,9 @@ def p_method(a: Sequence[float], b: Sequence[float]) -> str:
 def mann_whitney(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, str]:
     """(U, p, method): U is the statistic of sample `a` (scipy's U1), p is two-sided."""
     method = p_method(a, b)
-    result = mannwhitneyu(a, b, alternative="two-sided", method=method)
+    how = (PermutationMethod(n_resamples=PERMUTATION_RESAMPLES, random_state=PERMUTATION_SEED)
+           if method == "permutation" else method)
+    result = mannwhitneyu(a, b, alternative="two-sided", method=how)
     return float(result.statistic), float(result.pvalue), method
 
 
