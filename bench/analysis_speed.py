@@ -2,9 +2,12 @@
 
 Writes 2 tasks x 4 selections x 30 runs (240 run directories, ~250 generations
 each, a few runs one or two generations short) into a temporary directory, then
-times analysis.offline.report.analyze over it. The target is under 30 s.
+times analysis.offline.report.analyze over it. The target is under 30 s. Each run
+has lineage records (generations.csv with parent_generation and the behaviour
+descriptors, and pools.csv, ~3 entries a pool), unless --no-lineage; then it also
+times the lineage of one run (read and decomposition) on its own.
 
-    python bench/analysis_speed.py [--runs 30] [--generations 250] [--losses 0]
+    python bench/analysis_speed.py [--runs 30] [--generations 250] [--losses 0] [--no-lineage]
 """
 
 from __future__ import annotations
@@ -17,17 +20,25 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.offline import lineage
 from analysis.offline.report import analyze
-from analysis.rundir import GENERATION_COLUMNS
 
 TASKS = ("navigation", "foraging")
 SELECTIONS = ("best", "rank", "tournament", "random")
+OLD_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard",
+               "chosen_rank")
+COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent",
+           "parent_generation", "heard", "chosen_rank", "path", "displacement", "backward",
+           "mean_vr", "mean_abs_vr", "flip_rate", "min_obstacle")
+POOL_COLUMNS = ("robot", "generation", "sender", "sender_generation", "fitness")
+ROBOTS = 50
 
 
 def write_synthetic_run(path: Path, task: str, selection: str, loss: float, seed: int,
-                        generations: int, rng: np.random.Generator) -> None:
+                        generations: int, rng: np.random.Generator, lineage_records: bool = True
+                        ) -> None:
     """A run directory as the runner leaves it (config.toml, summary.json, generations.csv of
-    50 robots), with a made-up F_s and made-up selections."""
+    50 robots, pools.csv), with a made-up F_s and made-up selections."""
     path.mkdir(parents=True)
     pressure = {"best": 1.0, "rank": 0.8, "tournament": 0.6, "random": 0.1}[selection]
     g = np.arange(generations - int(rng.integers(0, 3)))
@@ -36,18 +47,61 @@ def write_synthetic_run(path: Path, task: str, selection: str, loss: float, seed
         f'[run]\nmode = "inline"\ntask = "{task}"\nselection = "{selection}"\n'
         f"robots = 50\nsteps = 500000\nseed = {seed}\n\n[robot]\nsigma = 0.5\n\n"
         f"[comms]\nrange = 80.0\nloss = {loss}\nlatency = 0\n")
-    robots = np.tile(np.arange(50), g.size)
-    gens = np.repeat(g, 50)
+    robots = np.tile(np.arange(ROBOTS), g.size)
+    gens = np.repeat(g, ROBOTS)
     heard = rng.integers(1, 7, robots.size)
-    rows = np.column_stack([robots, gens, gens * 2000, gens * 2000 + 1999,
-                            rng.integers(0, 30, robots.size), robots, heard,
-                            rng.integers(1, heard + 1)])
-    np.savetxt(path / "generations.csv", rows, fmt="%d", delimiter=",",
-               header=",".join(GENERATION_COLUMNS), comments="")
+    if not lineage_records:
+        rows = np.column_stack([robots, gens, gens * 2000, gens * 2000 + 1999,
+                                rng.integers(0, 30, robots.size), robots, heard,
+                                rng.integers(1, heard + 1)])
+        np.savetxt(path / "generations.csv", rows, fmt="%d", delimiter=",",
+                   header=",".join(OLD_COLUMNS), comments="")
+    else:
+        _write_lineage(path, robots, gens, rng)
+
     (path / "summary.json").write_text(json.dumps({
         "mode": "inline", "ticks": 500000, "wall_s": 30.0, "ticks_per_s": 16000.0,
         "swarm_fitness": np.maximum(fitness, 0).tolist(),
         "broadcasts": 0, "deliveries": 0, "lost": 0}))
+
+
+def _write_lineage(path: Path, robots: np.ndarray, gens: np.ndarray,
+                   rng: np.random.Generator) -> None:
+    """generations.csv with lineage columns and pools.csv: each row heard 0-4 other robots (a
+    tenth of them a generation behind), then chose an entry of its pool at random."""
+    heard = rng.integers(0, 5, robots.size)
+    owner = np.repeat(np.arange(robots.size), heard)
+    sender = (robots[owner] + rng.integers(1, ROBOTS, owner.size)) % ROBOTS
+    behind = rng.random(owner.size) < 0.1
+    sender_generation = np.maximum(gens[owner] - behind, 0)
+    own = np.arange(robots.size)
+    entry_owner = np.concatenate([owner, own])
+    order = np.argsort(entry_owner, kind="stable")  # a pool's heard genomes, then its own
+    entries = np.column_stack([robots[entry_owner], gens[entry_owner],
+                               np.concatenate([sender, robots]),
+                               np.concatenate([sender_generation, gens])])[order]
+    start = np.concatenate([[0], np.cumsum(heard + 1)[:-1]])
+    chosen = entries[start + rng.integers(0, heard + 1)]
+    fitness = rng.normal(10, 3, robots.size)
+    descriptors = rng.random((robots.size, 7))
+    ints = np.column_stack([robots, gens, gens * 2000, gens * 2000 + 1999])
+    rows = np.column_stack([ints, fitness, chosen[:, 2:], heard + 1, np.ones(robots.size),
+                            descriptors])
+    np.savetxt(path / "generations.csv", rows, delimiter=",", header=",".join(COLUMNS),
+               comments="", fmt=["%d"] * 4 + ["%.17g"] + ["%d"] * 4 + ["%.17g"] * 7)
+    np.savetxt(path / "pools.csv", np.column_stack([entries, rng.normal(10, 3, len(entries))]),
+               delimiter=",", header=",".join(POOL_COLUMNS), comments="",
+               fmt=["%d"] * 4 + ["%.17g"])
+
+
+def time_lineage(path: Path, repeat: int = 5) -> float:
+    """The best of `repeat` times (s) of one run's lineage: read, then decomposed."""
+    best = float("inf")
+    for _ in range(repeat):
+        start = time.perf_counter()
+        lineage.selection(lineage.read_lineage(path))
+        best = min(best, time.perf_counter() - start)
+    return best
 
 
 def main() -> None:
@@ -55,6 +109,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=30)
     parser.add_argument("--generations", type=int, default=250)
     parser.add_argument("--losses", default="0", help="comma list of loss levels")
+    parser.add_argument("--no-lineage", action="store_true",
+                        help="runs as recorded before lineage (no parent_generation, no pools.csv)")
     args = parser.parse_args()
     losses = [float(x) for x in args.losses.split(",")]
     rng = np.random.default_rng(0)
@@ -67,14 +123,17 @@ def main() -> None:
                     for k in range(args.runs):
                         path = root / task / selection / f"loss-{loss:g}" / f"run-{k:03d}"
                         write_synthetic_run(path, task, selection, loss, count,
-                                            args.generations, rng)
+                                            args.generations, rng, not args.no_lineage)
                         count += 1
         start = time.perf_counter()
         report = analyze(root)
         elapsed = time.perf_counter() - start
         figures = len(list((report.parent / "figures").glob("*.png")))
+        one = None if args.no_lineage else time_lineage(path)
     print(f"analyze: {count} runs x ~{args.generations} generations, {len(losses)} loss level(s): "
           f"{elapsed:.2f} s ({figures} figures)")
+    if one is not None:
+        print(f"lineage of one run ({ROBOTS} robots, read and decomposed): {one * 1e3:.1f} ms")
 
 
 if __name__ == "__main__":

@@ -26,7 +26,8 @@ def make_run(root: Path, name: str, series, selection="best", loss=0.0, seed=0, 
         settings.setdefault(section, {})[k] = value
     (out / "config.toml").write_text(config_from_dict(settings).to_toml())
     (out / "summary.json").write_text(json.dumps({"swarm_fitness": list(map(float, series))}))
-    lines = [",".join(GENERATION_COLUMNS)] + [",".join(map(str, r)) for r in rows]
+    header = GENERATION_COLUMNS[:8]  # the columns these tests give; no lineage records
+    lines = [",".join(header)] + [",".join(map(str, r)) for r in rows]
     (out / "generations.csv").write_text("\n".join(lines) + "\n")
     return out
 

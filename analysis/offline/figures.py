@@ -181,3 +181,45 @@ def pressure_by_size(
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
+
+
+def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving mean over `window` points (odd); at the ends, over the part that exists.
+    NaN points are left out of every mean."""
+    values = np.asarray(values, dtype=float)
+    half = max(window, 1) // 2
+    finite = np.isfinite(values)
+    total = np.concatenate([[0.0], np.cumsum(np.where(finite, values, 0.0))])
+    count = np.concatenate([[0], np.cumsum(finite)])
+    at = np.arange(values.size)
+    low, high = np.maximum(at - half, 0), np.minimum(at + half + 1, values.size)
+    n = count[high] - count[low]
+    return np.where(n > 0, (total[high] - total[low]) / np.maximum(n, 1), np.nan)
+
+
+def selection_curves(
+    series: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]], path: Path, title: str,
+    window: int,
+) -> None:
+    """Selection S (left) and transmission T (right) of fitness per generation, one line per
+    selection method: faint per generation, bold a centred moving mean over `window`.
+
+    `series[method]` = (generations, S, T), each the mean over the method's runs.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.0), sharex=True)
+    for method, (generations, *parts) in series.items():
+        for ax, values in zip(axes, parts, strict=True):
+            (line,) = ax.plot(generations, values, lw=0.6, alpha=0.35)
+            ax.plot(generations, moving_mean(values, window), color=line.get_color(), lw=1.5,
+                    label=method)
+    for ax, name in zip(axes, ("selection S = cov(w, f) / mean(w)",
+                               "transmission T = E(w δf) / mean(w)"), strict=True):
+        ax.axhline(0.0, color="0.4", lw=0.8)
+        ax.set_xlabel("generation (cohort)")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle(_wrap(f"{title} (faint: per generation; bold: moving mean over {window})", 110))
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)

@@ -18,12 +18,22 @@ import tomllib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from analysis.offline import figures, pressure
+from analysis.offline import figures, lineage, pressure
 from analysis.offline.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
-from analysis.offline.stats import ALPHA, EXACT_MAX, LEVEL_MEASURES, compare_levels, compare_selections
+from analysis.offline.stats import (
+    ALPHA,
+    EXACT_MAX,
+    LEVEL_MEASURES,
+    PERMUTATION_RESAMPLES,
+    PERMUTATION_SEED,
+    TIE_SHARE,
+    compare_levels,
+    compare_selections,
+)
 from comms import tasks
 from comms.runconfig import NEUTRAL_KEYS
 from robot import selection
@@ -42,6 +52,9 @@ LEVEL_COLUMNS = ("varied", "level_a", "level_b", "selection", "measure", "n_a", 
 PRESSURE_COLUMNS = ("selection", "selections", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
                     "own_chance", "best_promised", "best_realised", "rank_promised",
                     "rank_realised")
+SELECTION_COLUMNS = ("selection", *lineage.MEAN_COLUMNS)
+SMOOTH = 9
+"""Generations in the moving mean of the selection figures."""
 
 
 @dataclass(frozen=True)
@@ -230,7 +243,8 @@ def _settings_section(runs: list[Run]) -> list[str]:
     return lines
 
 
-def _method_notes(keys: tuple[str, ...], horizon: int | None) -> list[str]:
+def _method_notes(keys: tuple[str, ...], horizon: int | None, lineage_notes: bool = False
+                  ) -> list[str]:
     cut = (f"the configured horizon G = {horizon} (runs with fewer complete generations are left "
            "out)" if horizon is not None else "the smallest G of the condition's runs")
     return [
@@ -255,17 +269,40 @@ def _method_notes(keys: tuple[str, ...], horizon: int | None) -> list[str]:
         "up to the horizon.",
         "- Tests: two-sided Mann-Whitney U (scipy.stats.mannwhitneyu) for every pair of selection "
         f"methods, per condition and measure; significant when the raw p < {ALPHA:g}, as in the "
-        "study. The p-value is exact when one sample has at most "
+        "study. The p-value is by permutation (scipy's PermutationMethod, "
+        f"{PERMUTATION_RESAMPLES:,} resamples, seed {PERMUTATION_SEED}) when one value makes up "
+        f"more than {TIE_SHARE:.0%} of the pooled sample, exact when one sample has at most "
         f"{EXACT_MAX} runs and no value is tied, asymptotic (normal approximation with tie and "
         "continuity correction) otherwise; tests.csv names the method of each test. A12 is the "
         "Vargha-Delaney effect size of the first method over the second (0.5: no effect; 0.71 "
         "and 0.29 mark large effects). tests.csv also gives U and Holm's adjustment of the six "
         "pairs of a condition and measure (`p_holm`).",
+        *(_LINEAGE_NOTES if lineage_notes else ()),
         "",
     ]
 
 
-def _condition_section(c: Condition, keys, members, tests, press, figure_names) -> list[str]:
+_LINEAGE_NOTES = (
+    "- Selection from lineage (runs whose generations.csv has `parent_generation`; "
+    "analysis/offline/lineage.py holds the definitions): an individual is one robot's "
+    "generation, cohort g the individuals of generation g. Its offspring count w is the number "
+    "of rows that name it as parent; w = w_own + w_spread, w_own = 1 when the robot kept its own "
+    "genome (retention), w_spread its offspring in other robots. From pools.csv, w_env = the sum "
+    "over the pools holding it of 1 / the pool's size, the offspring a choice blind to fitness "
+    "would give it (environment-driven: meeting listeners, keeping its place in its own pool), "
+    "and w_task = w - w_env, what the choice by fitness adds. Per cohort and value z, Price's "
+    "equation mean(w) Δz = cov(w, z) + E(w δz) (δz: the mean z of an individual's offspring minus "
+    "its own) splits the change Δz of the mean into selection S = cov(w, z) / mean(w) and "
+    "transmission T = Δz - S; S = S_own + S_spread = S_env + S_task, each part the covariance of "
+    "its w with z over mean(w) (population covariances). z is fitness, each behaviour descriptor "
+    "and `reached` (how many other robots' pools held the individual). Cohorts 0 to G - 3 (their "
+    "offspring are all recorded); selection.csv and the tables give the mean over a method's "
+    "runs, the tables over the cohorts too, and a part's share is its mean over the mean S.",
+)
+
+
+def _condition_section(c: Condition, keys, members, tests, press, selected, figure_names
+                       ) -> list[str]:
     selections = _ordered([r["selection"] for r in members], selection.names())
     generations = [r["generations"] for r in members]
     lines = [f"## {_title(c.key, keys)}", "",
@@ -289,6 +326,7 @@ def _condition_section(c: Condition, keys, members, tests, press, figure_names) 
                      for a, b in pairs])
     if press:
         lines += _pressure_table(press)
+    lines += _selection_table(selected, len(c.runs))
     for caption, name in figure_names:
         lines += [f"![{caption}](figures/{name})", ""]
     return lines
@@ -308,6 +346,92 @@ def _pressure_table(rows: list[dict[str, object]]) -> list[str]:
         [[r["selection"], r["selections"], f"{r['n_median']:g} [{r['n_q1']:g}, {r['n_q3']:g}]",
           r["n1_share"], r["own_kept"], r["own_chance"], r["best_promised"], r["best_realised"],
           r["rank_promised"], r["rank_realised"]] for r in rows])
+
+
+class Lineages(NamedTuple):
+    """A condition's selection from lineage: per method, the mean over its runs of every cohort's
+    decomposition (lineage.condition_means) and how many runs it has; how many runs have no
+    lineage records, and why those whose records cannot be read were left out."""
+
+    means: dict[str, list[dict]]
+    runs: dict[str, int]
+    missing: int
+    unreadable: list[str]
+
+
+def _selection_table(chosen: Lineages, total: int) -> list[str]:
+    """Per method: the mean over cohorts of S, T and the parts of S on fitness, with their shares;
+    one line instead when no run of the condition has lineage records."""
+    means, runs, missing, unreadable = chosen
+    if missing == total:
+        return ["Selection from lineage: the runs have no lineage records (generations.csv "
+                "without `parent_generation`).", ""]
+    notes = [f"{missing} of {total} runs have no lineage records and are left out."] if missing \
+        else []
+    if unreadable:
+        notes.append(f"{len(unreadable)} of {total} runs have unreadable lineage records and are "
+                     f"left out, e.g. {unreadable[0]}.")
+    notes = [x for note in notes for x in (note, "")]
+    if not means:
+        decomposed = sum(runs.values())
+        head = (f"no cohort of the {decomposed} runs with lineage records has every offspring "
+                "recorded (it takes 3 complete generations)" if decomposed
+                else "no run's lineage records could be read")
+        return [f"Selection from lineage: {head}.", ""] + notes
+    lines = ["Selection on fitness from lineage (Price decomposition; selection.csv, z = fitness): "
+             "the mean over cohorts of Δf, S, T and the parts of S: environment-driven (S_env, "
+             "what a choice blind to fitness gives) against task-driven (S_task), and retention "
+             "(S_own) against spread (S_spread); each part's share of S in brackets.", ""]
+    rows = []
+    for s, table in means.items():
+        share = lineage.shares(table)
+        if share:
+            rows.append([s, runs[s], share["cohorts"], share["dz"], share["S"], share["T"],
+                         *(f"{_fmt(share[c])} ({share[c + '_share']:.0%})"
+                           for c in ("S_env", "S_task", "S_own", "S_spread"))])
+    lines += _table(["selection", "runs", "cohorts", "Δf", "S", "T", "S_env", "S_task", "S_own",
+                     "S_spread"], rows)
+    return lines + notes
+
+
+def _selections(c: Condition, selections: list[str]) -> Lineages:
+    """Read every run's lineage and decompose its cohorts up to the condition's horizon - 3."""
+    by_method: dict[str, list[lineage.Selection]] = {}
+    missing, unreadable = 0, []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # a run whose generations.csv has no rows
+        for run in c.runs:
+            try:
+                lin = lineage.read_lineage(run.directory)
+            except ValueError as error:  # a malformed generations.csv or pools.csv
+                unreadable.append(f"`{run.path}`: {error}")
+                continue
+            if lin is None:
+                missing += 1
+            else:
+                by_method.setdefault(run.selection, []).append(
+                    lineage.selection(lin, c.horizon - 3))
+    means = {s: lineage.condition_means(by_method[s]) for s in selections if s in by_method}
+    return Lineages({s: table for s, table in means.items() if table},
+                    {s: len(runs) for s, runs in by_method.items()}, missing, unreadable)
+
+
+def _draw_selection(chosen: Lineages, title: str, figure_dir: Path, slug: str
+                    ) -> list[tuple[str, str]]:
+    """The figure of S and T on fitness per generation, one line per method; none without
+    lineage."""
+    series = {}
+    for s, table in chosen.means.items():
+        picked = [r for r in table if r["z"] == "fitness"]
+        if picked:
+            columns = [np.array([r[c] for r in picked], dtype=float) for c in ("generation", "S", "T")]
+            series[f"{s} (n={chosen.runs[s]})"] = tuple(columns)
+    if not series:
+        return []
+    name = f"selection_{slug}.png"
+    figures.selection_curves(series, figure_dir / name, f"Selection and transmission of fitness: "
+                             f"{title}", SMOOTH)
+    return [("selection S and transmission T of fitness per generation", name)]
 
 
 def _pressures(c: Condition, selections: list[str]) -> dict[str, pressure.Pressure]:
@@ -411,15 +535,16 @@ def _against_sections(rows, keys, varying, selections, figure_dir
     return lines, level_tests
 
 
-FIGURE_PREFIXES = ("fitness_", "measures_", "loss_", "pressure_", "against_")
+FIGURE_PREFIXES = ("fitness_", "measures_", "loss_", "pressure_", "against_", "selection_")
 
 
 def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> Path:
     """Analyse every finished run under root; write the report into `out` (default root/report).
 
-    Writes measures.csv, tests.csv, pressure.csv, figures/*.png and report.md; returns the path
-    of report.md. `horizon` cuts every run to that many generations (default: per condition, its
-    smallest). Raises FileNotFoundError when root holds no usable run.
+    Writes measures.csv, tests.csv, pressure.csv, selection.csv (runs with lineage records
+    only), figures/*.png and report.md; returns the path of report.md. `horizon` cuts every run
+    to that many generations (default: per condition, its smallest). Raises FileNotFoundError
+    when root holds no usable run.
     """
     root = Path(root)
     out = Path(out) if out is not None else root / "report"
@@ -443,27 +568,32 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         if old.name.startswith(FIGURE_PREFIXES):
             old.unlink()
     varying = {k for i, k in enumerate(keys) if len({repr(c.key[i]) for c in conditions}) > 1}
+    selected = [_selections(c, _ordered([r.selection for r in c.runs], selection.names()))
+                for c in conditions]
     lines = ["# swarmevo experiment report", "",
              f"{len(rows)} finished runs found under `{root}`, {len(conditions)} condition(s).", ""]
     if skipped:
         lines += [f"Skipped {len(skipped)} run(s):", ""] + [f"- {s}" for s in skipped] + [""]
     lines += _settings_section([r for c in conditions for r in c.runs])
-    lines += _method_notes(keys, horizon)
+    lines += _method_notes(keys, horizon, any(chosen.means for chosen in selected))
     lines += ["## Horizons and targets", ""] + _table(
         ["condition", "runs", "horizon G", "highest F_s", "f_t (80 %)"],
         [[_title(c.key, keys), len(c.runs), c.horizon, c.f_t / TARGET_FRACTION, c.f_t]
          for c in conditions])
-    pressure_rows = []
-    for c in conditions:
+    pressure_rows, selection_rows = [], []
+    for c, chosen in zip(conditions, selected, strict=True):
         labels = dict(zip(keys, c.key, strict=True))
         members = [r for r in rows if tuple(r[k] for k in keys) == c.key]
         condition_tests = [t for t in tests if tuple(t[k] for k in keys) == c.key]
         press = _pressures(c, _ordered([r.selection for r in c.runs], selection.names()))
         summaries = [{**labels, "selection": s, **p.summary(s, c.robot)} for s, p in press.items()]
         pressure_rows += summaries
-        names = _draw_condition(c, keys, members, condition_tests, press, figure_dir,
-                                _slug(c.key, keys, varying))
-        lines += _condition_section(c, keys, members, condition_tests, summaries, names)
+        slug = _slug(c.key, keys, varying)
+        names = _draw_condition(c, keys, members, condition_tests, press, figure_dir, slug)
+        names += _draw_selection(chosen, _title(c.key, keys), figure_dir, slug)
+        selection_rows += [{**labels, "selection": s, **row} for s, table in chosen.means.items()
+                           for row in table]
+        lines += _condition_section(c, keys, members, condition_tests, summaries, chosen, names)
     against, level_tests = _against_sections(rows, keys, varying, selections, figure_dir)
     lines += against
     _write_csv(out / "measures.csv", (*keys, *RUN_COLUMNS), rows)
@@ -473,6 +603,10 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         _write_csv(out / "levels.csv", (*keys, *LEVEL_COLUMNS), level_tests)
     else:  # of an earlier analysis with a varied key
         (out / "levels.csv").unlink(missing_ok=True)
+    if selection_rows:
+        _write_csv(out / "selection.csv", (*keys, *SELECTION_COLUMNS), selection_rows)
+    else:  # of an earlier analysis of runs with lineage records
+        (out / "selection.csv").unlink(missing_ok=True)
     lines += ["## Files", "",
               "- `measures.csv`: one row per run (its condition's horizon and f_t alongside).",
               "- `tests.csv`: one row per condition, measure and pair of selection methods.",
@@ -480,6 +614,9 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
               "selection pressure the formula promises and the runs realised.",
               *(["- `levels.csv`: one row per varied key, group of the other columns, method, "
                  "measure and pair of levels."] if level_tests else []),
+              *(["- `selection.csv`: one row per condition, method, generation (cohort) and z: the "
+                 "mean over the method's runs of the Price decomposition of selection from "
+                 "lineage (`runs`: how many runs have that cohort)."] if selection_rows else []),
               "- `figures/`: the PNG figures above.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
@@ -493,7 +630,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("dir", type=Path, help="directory holding run directories (any depth)")
     parser.add_argument("--out", type=Path, default=None,
                         help="directory for report.md, measures.csv, tests.csv, pressure.csv, "
-                             "figures/ (default: DIR/report)")
+                             "selection.csv, figures/ (default: DIR/report)")
     parser.add_argument("--horizon", type=int, default=None, metavar="G",
                         help="cut every run to its first G generations (default: each condition's "
                              "smallest number of complete generations)")
