@@ -309,3 +309,19 @@ def test_analyze_with_too_few_generations_for_a_cohort(tmp_path):
     assert not (report.parent / "selection.csv").exists()
     assert "no cohort of the 2 runs with lineage records has every offspring recorded" in (
         report.read_text())
+
+
+def test_behaviour_over_the_first_and_last_generations(tmp_path):
+    """4 complete generations: the f_c window is 1 generation (window_start(4) = 3), so first is
+    cohort 0's mean and last cohort 3's. path = 2 f + 1: cohort 0's mean f is 3, cohort 3's 2."""
+    lin = lineage.read_lineage(make_run(tmp_path, "run"))
+    b = lineage.behaviour(lin, horizon=4)
+    assert b["path"] == (7.0, 5.0)
+    assert b["reached"] == (1.25, 0.25)  # cohort 0: (0, 2, 1, 2); cohort 3: (2, 3) heard (0, 3)
+    assert "fitness" not in b and b["backward"] == (0.0, 0.0)
+    assert lineage.behaviour(lin, horizon=2)["path"] == (7.0, 2 * 5 + 1)  # cohort 1's mean f is 5
+    report = analyze(tmp_path)
+    rows = read(report.parent / "behaviour.csv")
+    path = [r for r in rows if r["descriptor"] == "path"]
+    assert [(float(r["first"]), float(r["last"])) for r in path] == [(7.0, 5.0)]
+    assert "Behaviour, first generations → last" in report.read_text()

@@ -46,6 +46,8 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.offline.measures import window_start
+
 LINEAGE_COLUMNS = ("robot", "generation", "fitness", "parent", "parent_generation")
 """The generations.csv columns a lineage needs; without them a run has none."""
 DESCRIPTORS = ("path", "displacement", "backward", "mean_vr", "mean_abs_vr", "flip_rate",
@@ -269,6 +271,26 @@ def selection(lin: Lineage, last: int | None = None) -> Selection:
         z, names = np.column_stack([z, far]), (*names, REACHED)
     top = complete(lin) - 3 if last is None else min(complete(lin) - 3, last)
     return Selection(names, price(lin.generation, z, counts, lin.parent, lin.child, top))
+
+
+def behaviour(lin: Lineage, horizon: int) -> dict[str, tuple[float, float]]:
+    """Per descriptor (and reached): (first, last), the mean over the swarm's first and last W
+    generations of the cohort mean, over generations 0..G-1, G = min(complete, horizon) and W
+    the f_c window's length (measures.window_start): the behaviour a run starts and ends with,
+    beside f_0 and f_c. Empty when no generation is complete."""
+    top = min(complete(lin), horizon)
+    if top <= 0:
+        return {}
+    z, names = lin.values, lin.names
+    far = reached(lin)
+    if far is not None:
+        z, names = np.column_stack([z, far]), (*names, REACHED)
+    kept = lin.generation < top
+    g = lin.generation[kept]
+    means = _sums(g, z[kept], top) / np.bincount(g, minlength=top)[:, None]
+    width = top - window_start(top)
+    return {name: (float(means[:width, k].mean()), float(means[top - width:, k].mean()))
+            for k, name in enumerate(names) if name != "fitness"}
 
 
 def condition_means(runs: Sequence[Selection]) -> list[dict[str, object]]:

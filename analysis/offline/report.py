@@ -53,6 +53,9 @@ PRESSURE_COLUMNS = ("selection", "selections", "n_median", "n_q1", "n_q3", "n1_s
                     "own_chance", "best_promised", "best_realised", "rank_promised",
                     "rank_realised")
 SELECTION_COLUMNS = ("selection", *lineage.MEAN_COLUMNS)
+BEHAVIOUR_COLUMNS = ("selection", "run", "descriptor", "first", "last")
+BEHAVIOUR_SHOWN = ("backward", "flip_rate", "mean_abs_vr", "path", "reached")
+"""The descriptors report.md's behaviour table shows (behaviour.csv has them all)."""
 SMOOTH = 9
 """Generations in the moving mean of the selection figures."""
 
@@ -327,6 +330,7 @@ def _condition_section(c: Condition, keys, members, tests, press, selected, figu
     if press:
         lines += _pressure_table(press)
     lines += _selection_table(selected, len(c.runs))
+    lines += _behaviour_table(selected)
     for caption, name in figure_names:
         lines += [f"![{caption}](figures/{name})", ""]
     return lines
@@ -357,12 +361,13 @@ class Lineages(NamedTuple):
     runs: dict[str, int]
     missing: int
     unreadable: list[str]
+    behaviour: dict[str, list[tuple[str, dict[str, tuple[float, float]]]]]
 
 
 def _selection_table(chosen: Lineages, total: int) -> list[str]:
     """Per method: the mean over cohorts of S, T and the parts of S on fitness, with their shares;
     one line instead when no run of the condition has lineage records."""
-    means, runs, missing, unreadable = chosen
+    means, runs, missing, unreadable, _ = chosen
     if missing == total:
         return ["Selection from lineage: the runs have no lineage records (generations.csv "
                 "without `parent_generation`).", ""]
@@ -397,6 +402,7 @@ def _selection_table(chosen: Lineages, total: int) -> list[str]:
 def _selections(c: Condition, selections: list[str]) -> Lineages:
     """Read every run's lineage and decompose its cohorts up to the condition's horizon - 3."""
     by_method: dict[str, list[lineage.Selection]] = {}
+    behaviour: dict[str, list[tuple[str, dict[str, tuple[float, float]]]]] = {}
     missing, unreadable = 0, []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # a run whose generations.csv has no rows
@@ -411,9 +417,33 @@ def _selections(c: Condition, selections: list[str]) -> Lineages:
             else:
                 by_method.setdefault(run.selection, []).append(
                     lineage.selection(lin, c.horizon - 3))
+                behaviour.setdefault(run.selection, []).append(
+                    (run.path, lineage.behaviour(lin, c.horizon)))
     means = {s: lineage.condition_means(by_method[s]) for s in selections if s in by_method}
     return Lineages({s: table for s, table in means.items() if table},
-                    {s: len(runs) for s, runs in by_method.items()}, missing, unreadable)
+                    {s: len(runs) for s, runs in by_method.items()}, missing, unreadable,
+                    {s: behaviour[s] for s in selections if s in behaviour})
+
+
+def _behaviour_table(chosen: Lineages) -> list[str]:
+    """Per method: the median over runs of each shown descriptor over the first and the last
+    generations (the f_0 and f_c windows); nothing without lineage."""
+    shown = [d for d in BEHAVIOUR_SHOWN if any(d in b for runs in chosen.behaviour.values()
+                                               for _, b in runs)]
+    if not shown:
+        return []
+    rows = []
+    for s, runs in chosen.behaviour.items():
+        cells = []
+        for d in shown:
+            first = [b[d][0] for _, b in runs if d in b]
+            last = [b[d][1] for _, b in runs if d in b]
+            cells.append(f"{_fmt(float(np.median(first)))} → {_fmt(float(np.median(last)))}"
+                         if first else "")
+        rows.append([s, len(runs), *cells])
+    return ["Behaviour, first generations → last (the f_0 and f_c windows; median over runs of "
+            "the swarm's mean; behaviour.csv has every run):", ""] + _table(
+        ["selection", "runs", *shown], rows)
 
 
 def _draw_selection(chosen: Lineages, title: str, figure_dir: Path, slug: str
@@ -580,7 +610,7 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         ["condition", "runs", "horizon G", "highest F_s", "f_t (80 %)"],
         [[_title(c.key, keys), len(c.runs), c.horizon, c.f_t / TARGET_FRACTION, c.f_t]
          for c in conditions])
-    pressure_rows, selection_rows = [], []
+    pressure_rows, selection_rows, behaviour_rows = [], [], []
     for c, chosen in zip(conditions, selected, strict=True):
         labels = dict(zip(keys, c.key, strict=True))
         members = [r for r in rows if tuple(r[k] for k in keys) == c.key]
@@ -593,6 +623,10 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         names += _draw_selection(chosen, _title(c.key, keys), figure_dir, slug)
         selection_rows += [{**labels, "selection": s, **row} for s, table in chosen.means.items()
                            for row in table]
+        behaviour_rows += [{**labels, "selection": s, "run": str(path), "descriptor": d,
+                            "first": first, "last": last}
+                           for s, runs in chosen.behaviour.items() for path, b in runs
+                           for d, (first, last) in b.items()]
         lines += _condition_section(c, keys, members, condition_tests, summaries, chosen, names)
     against, level_tests = _against_sections(rows, keys, varying, selections, figure_dir)
     lines += against
@@ -607,6 +641,10 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         _write_csv(out / "selection.csv", (*keys, *SELECTION_COLUMNS), selection_rows)
     else:  # of an earlier analysis of runs with lineage records
         (out / "selection.csv").unlink(missing_ok=True)
+    if behaviour_rows:
+        _write_csv(out / "behaviour.csv", (*keys, *BEHAVIOUR_COLUMNS), behaviour_rows)
+    else:
+        (out / "behaviour.csv").unlink(missing_ok=True)
     lines += ["## Files", "",
               "- `measures.csv`: one row per run (its condition's horizon and f_t alongside).",
               "- `tests.csv`: one row per condition, measure and pair of selection methods.",
@@ -617,6 +655,9 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
               *(["- `selection.csv`: one row per condition, method, generation (cohort) and z: the "
                  "mean over the method's runs of the Price decomposition of selection from "
                  "lineage (`runs`: how many runs have that cohort)."] if selection_rows else []),
+              *(["- `behaviour.csv`: one row per run and behaviour descriptor: its swarm mean "
+                 "over the first and the last generations (the f_0 and f_c windows)."]
+                if behaviour_rows else []),
               "- `figures/`: the PNG figures above.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
