@@ -7,7 +7,7 @@ from pathlib import Path
 
 from comms import tasks
 from robot import selection
-from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, ConfigError, RunConfig, resolve
+from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, Config, ConfigError, RunConfig, resolve
 
 USAGE = """usage: swarmevo {run,experiment,analyze,view} ...
 
@@ -89,9 +89,7 @@ def cmd_run(argv: list[str]) -> int:
     except ConfigError as e:
         print(f"swarmevo run: {e}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / (
-        f"{time.strftime('%Y%m%d-%H%M%S')}-{config.run.task}-{config.run.selection}"
-        f"-seed{config.run.seed}")
+    out = args.out or default_out(config)
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.force)):
         print(f"swarmevo run: --out {out} exists and is not empty; allowed: a new or empty "
               "directory (or pass --force)", file=sys.stderr)
@@ -132,6 +130,13 @@ def cmd_run(argv: list[str]) -> int:
           f"({summary['ticks_per_s']:,.0f} ticks/s), {summary['generations_complete']} "
           f"generations complete, last F_s {last}")
     return 0 if summary.get("ok", True) else 1
+
+
+def default_out(config: Config) -> Path:
+    """The run directory `swarmevo run` writes when --out is not given:
+    runs/<time>-<task>-<selection>-seed<seed> (relative to the working directory)."""
+    return Path("runs") / (f"{time.strftime('%Y%m%d-%H%M%S')}-{config.run.task}-"
+                           f"{config.run.selection}-seed{config.run.seed}")
 
 
 def _endpoint(text: str) -> bool:

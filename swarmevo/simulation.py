@@ -16,9 +16,19 @@ from world.core import World
 
 
 class Simulation:
-    """World, all robots as one batch, and the broker, seeded from the run seed."""
+    """World, all robots as one batch, and the broker, seeded from the run seed.
 
-    def __init__(self, config: Config) -> None:
+    `config`: a Config, or what swarmevo.make_config takes (a dict shaped like the TOML file, a
+    TOML file's path, None for the defaults). run.steps and run.mode are not read: call step()
+    as often as you like. The properties below read the state after the last step (tick =
+    ticks stepped so far); each returns a copy, so changing it changes nothing in the run.
+    """
+
+    def __init__(self, config: Config | None = None) -> None:
+        if not isinstance(config, Config):
+            from swarmevo.api import make_config
+
+            config = make_config(config)
         run = config.run
         self.config = config
         task = tasks.task(run.task)
@@ -46,6 +56,49 @@ class Simulation:
         self.tick = tick + 1
         return finished
 
+    def advance(self, ticks: int) -> list[GenerationRecord]:
+        """step() `ticks` times; returns every generation that finished, in order."""
+        finished: list[GenerationRecord] = []
+        for _ in range(ticks):
+            finished += self.step()
+        return finished
+
     @property
     def listening(self) -> np.ndarray:
+        """(N,) bool: robots in their listening phase."""
         return ~self.robots.evaluating
+
+    @property
+    def evaluating(self) -> np.ndarray:
+        """(N,) bool: robots in their evaluation phase (acting and broadcasting)."""
+        return np.array(self.robots.evaluating, dtype=bool)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) robot centres, arena units, y up."""
+        return self.world.positions.copy()
+
+    @property
+    def headings(self) -> np.ndarray:
+        """(N,) robot headings, radians."""
+        return self.world.angles.copy()
+
+    @property
+    def fitness(self) -> np.ndarray:
+        """(N,) each robot's fitness so far in its current generation (final while it listens)."""
+        return np.array(self.robots.fitness, dtype=np.float64)
+
+    @property
+    def generation(self) -> np.ndarray:
+        """(N,) each robot's current generation (0 for its first)."""
+        return np.array(self.robots.generation, dtype=np.int64)
+
+    @property
+    def genomes(self) -> np.ndarray:
+        """(N, G) each robot's current genome (robot/controller.py: the gene order)."""
+        return np.array(self.robots.genomes, dtype=np.float64)
+
+    @property
+    def food(self) -> np.ndarray:
+        """(F, 2) food positions (foraging; (0, 2) in navigation)."""
+        return self.world.food.copy()
