@@ -5,5 +5,5 @@
 - `analysis.live`: what runs during a run: the recorder node (`python -m analysis.live.recorder`,
   distributed mode) and the rerun recording writer (`recording.rrd`, both modes).
 - `analysis.offline`: what runs after: measures, statistics, figures, the report
-  (`swarmevo analyze`) and the rerun recording reader.
+  (`swarmevo analyze`), the rerun recording reader, and the run directory check (`swarmevo check`).
 """

@@ -24,6 +24,9 @@ launcher completes into summary.json or failure.json."""
 
 GENERATIONS = "generations.csv"
 POOLS = "pools.csv"
+CONFIG = "config.toml"
+RECORDING = "recording.rrd"
+"""The rerun recording (analysis/live/rrd_writer.py writes it, unless run.record is off)."""
 GENERATION_COLUMNS = generation.COLUMNS
 
 

@@ -1,4 +1,4 @@
-"""The `swarmevo` command: run, experiment, analyze, view."""
+"""The `swarmevo` command: run, experiment, analyze, view, check."""
 
 import argparse
 import sys
@@ -9,12 +9,13 @@ from comms import tasks
 from robot import selection
 from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, Config, ConfigError, RunConfig, resolve
 
-USAGE = """usage: swarmevo {run,experiment,analyze,view} ...
+USAGE = """usage: swarmevo {run,experiment,analyze,view,check} ...
 
   run         one run (inline or distributed) writing a run directory
   experiment  a grid of runs (the study's, or your own axes)
   analyze     measures, statistics, figures and report.md over finished runs
   view        open a run's recording.rrd in the rerun viewer
+  check       is a run directory complete and intact (records and recording)?
 """
 
 
@@ -139,6 +140,29 @@ def default_out(config: Config) -> Path:
                            f"{config.run.selection}-seed{config.run.seed}")
 
 
+def cmd_check(argv: list[str]) -> int:
+    """`swarmevo check RUN_DIR`: one line per item of the run directory (OK, or what is wrong), then the
+    verdict. Exit 0 when complete, 1 when incomplete or damaged, 2 when RUN_DIR is no directory."""
+    p = argparse.ArgumentParser(prog="swarmevo check",
+                                description="Check that a run directory is complete and intact: "
+                                            "its records and its recording.")
+    p.add_argument("run_dir", type=Path, help="a run directory")
+    args = p.parse_args(argv)
+    if not args.run_dir.is_dir():
+        print(f"swarmevo check: no run directory {args.run_dir}", file=sys.stderr)
+        return 2
+    from analysis.offline.check import check_run, complete
+    from swarmevo.view import find_rerun
+
+    findings = check_run(args.run_dir, find_rerun())
+    for finding in findings:
+        print(finding.line())
+    problems = sum(f.problem is not None for f in findings)
+    print(f"{args.run_dir}: complete" if complete(findings) else
+          f"{args.run_dir}: incomplete or damaged ({problems} of {len(findings)} items)")
+    return 0 if complete(findings) else 1
+
+
 def _endpoint(text: str) -> bool:
     proto, sep, address = text.partition("/")
     host, colon, port = address.rpartition(":")
@@ -165,6 +189,8 @@ def main(argv: list[str] | None = None) -> int:
         from swarmevo.view import main as view
 
         return view(rest)
+    if command == "check":
+        return cmd_check(rest)
     print(f"swarmevo: unknown command {command!r}\n{USAGE}", end="", file=sys.stderr)
     return 2
 

@@ -6,6 +6,12 @@ over gRPC on ``--data-port``, both on ``--bind``, 127.0.0.1 unless asked) to whi
 recording is then pushed. The server is fed this way, not given the file, because
 ``rerun FILE --web-viewer`` keeps a core busy once the file is read (rerun 0.41); fed by a
 client it idles.
+
+The recording is first read with rerun's own reader (``analysis.offline.check.recording_state``): an
+empty or foreign file is refused (exit 2, one line naming it and what is wrong). A damaged one
+(truncated: a killed writer, a copy cut short) is shown, with a warning on stderr naming the last tick
+of its intact part and the same warning in the viewer, in place of the "how to read" notes: its intact
+part is what is left of the run, often just what one wants to look at after a crash.
 """
 
 from __future__ import annotations
@@ -24,7 +30,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
-RECORDING = "recording.rrd"
+from analysis.live import rrd_writer
+from analysis.offline.check import RecordingState, recording_state
+from analysis.rundir import RECORDING
+
 WEB_PORT, DATA_PORT, BIND = 9090, 9876, "127.0.0.1"
 SERVER_START_S = 30.0
 
@@ -47,11 +56,11 @@ def find_rerun() -> Path | None:
     return Path(found) if found else None
 
 
-def viewer_command(rerun: Path, recording: Path, *, bind: str = BIND,
-                   data_port: int = DATA_PORT) -> list[str]:
-    """The command line of the native viewer on ``recording``: its own gRPC server on bind:data_port,
-    or, if a viewer already listens there, the recording handed to that one."""
-    return [str(rerun), str(recording), "--bind", bind, "--port", str(data_port)]
+def viewer_command(rerun: Path, recording: Path, *, bind: str = BIND, data_port: int = DATA_PORT,
+                   notice: Path | None = None) -> list[str]:
+    """The command line of the native viewer on ``recording`` (and ``notice``, loaded after it): its own
+    gRPC server on bind:data_port, or, if a viewer already listens there, the files handed to that one."""
+    return [str(rerun), *_files(recording, notice), "--bind", bind, "--port", str(data_port)]
 
 
 def server_command(rerun: Path, *, bind: str = BIND, port: int = WEB_PORT, data_port: int = DATA_PORT,
@@ -61,9 +70,26 @@ def server_command(rerun: Path, *, bind: str = BIND, port: int = WEB_PORT, data_
             "--port", str(data_port), "--web-viewer-port", str(port)]
 
 
-def push_command(rerun: Path, recording: Path, *, bind: str = BIND, data_port: int = DATA_PORT) -> list[str]:
-    """Streams ``recording`` to the server listening at bind:data_port, then exits."""
-    return [str(rerun), str(recording), "--bind", bind, "--port", str(data_port)]
+def push_command(rerun: Path, recording: Path, *, bind: str = BIND, data_port: int = DATA_PORT,
+                 notice: Path | None = None) -> list[str]:
+    """Streams ``recording`` (then ``notice``) to the server listening at bind:data_port, then exits."""
+    return [str(rerun), *_files(recording, notice), "--bind", bind, "--port", str(data_port)]
+
+
+def _files(recording: Path, notice: Path | None) -> list[str]:
+    return [str(recording)] + ([str(notice)] if notice is not None else [])
+
+
+def notice_text(recording: Path, state: RecordingState) -> str:
+    """What the viewer shows, in place of the "how to read" notes, of a damaged recording."""
+    return "\n".join((
+        f"**This recording is damaged.** `{recording}` {state.damage}.",
+        "",
+        "The views show its intact part only; what was written after it is lost. "
+        f"`swarmevo check {recording.parent}` checks the whole run directory.",
+        "",
+        "(This note replaces the usual \"how to read\" notes: see the README, section Recordings.)",
+    ))
 
 
 def page_url(bind: str, port: int, data_port: int) -> str:
@@ -132,8 +158,8 @@ def _check(args: argparse.Namespace) -> str | None:
 
 
 def main(argv: list[str]) -> int:
-    """Entry point; ``argv`` are the arguments after ``view``. Exit 2 on a bad argument or a busy port;
-    Ctrl-C, SIGTERM or SIGHUP stop the viewer or server too (exit 130)."""
+    """Entry point; ``argv`` are the arguments after ``view``. Exit 2 on a bad argument, a busy port or a
+    recording with nothing to show; Ctrl-C, SIGTERM or SIGHUP stop the viewer or server too (exit 130)."""
     args = parse(argv)
     problem = _check(args)
     if problem is None and find_rerun() is None:
@@ -141,21 +167,35 @@ def main(argv: list[str]) -> int:
     if problem:
         print(f"swarmevo view: {problem}", file=sys.stderr)
         return 2
+    rerun, recording = find_rerun(), args.run_dir / RECORDING
+    state = recording_state(recording, rerun)
+    if not state.readable:
+        print(f"swarmevo view: {recording} {state.damage}", file=sys.stderr)
+        return 2
+    if state.damage:
+        print(f"swarmevo view: warning: {recording} {state.damage}; the viewer shows that part",
+              file=sys.stderr)
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _interrupt)
-    rerun, recording = find_rerun(), args.run_dir / RECORDING
-    if not args.web:
-        return _until_stopped(subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
-                                                              data_port=args.data_port)))
-    with tempfile.TemporaryFile("w+") as log:  # the server's log, read only if it fails to start
-        server = subprocess.Popen(server_command(rerun, bind=args.bind, port=args.port,
-                                                 data_port=args.data_port, open_browser=not args.no_browser),
-                                  stdout=subprocess.DEVNULL, stderr=log)
-        return _until_stopped(server, lambda: _feed(server, log, args, rerun, recording))
+    with tempfile.TemporaryDirectory() as tmp:  # the notice lives as long as the viewer may read it
+        notice = None
+        if state.damage:
+            notice = Path(tmp) / "notice.rrd"
+            rrd_writer.write_notice(notice, state.application_id, state.recording_id,
+                                    notice_text(recording, state))
+        if not args.web:
+            return _until_stopped(subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
+                                                                  data_port=args.data_port, notice=notice)))
+        with tempfile.TemporaryFile("w+") as log:  # the server's log, read only if it fails to start
+            server = subprocess.Popen(server_command(rerun, bind=args.bind, port=args.port,
+                                                     data_port=args.data_port,
+                                                     open_browser=not args.no_browser),
+                                      stdout=subprocess.DEVNULL, stderr=log)
+            return _until_stopped(server, lambda: _feed(server, log, args, rerun, recording, notice))
 
 
 def _feed(server: subprocess.Popen, log: IO[str], args: argparse.Namespace, rerun: Path,
-          recording: Path) -> bool:
+          recording: Path, notice: Path | None = None) -> bool:
     """Wait for the server, push the recording into it; False (with a message) if either fails."""
     deadline = time.monotonic() + SERVER_START_S
     while not listening(args.bind, args.data_port):
@@ -166,8 +206,8 @@ def _feed(server: subprocess.Popen, log: IO[str], args: argparse.Namespace, reru
                   file=sys.stderr)
             return False
         time.sleep(0.05)
-    pushed = subprocess.run(push_command(rerun, recording, bind=args.bind, data_port=args.data_port),
-                            capture_output=True, text=True)
+    pushed = subprocess.run(push_command(rerun, recording, bind=args.bind, data_port=args.data_port,
+                                         notice=notice), capture_output=True, text=True)
     if pushed.returncode != 0:
         print(f"swarmevo view: could not send {recording} to the server: {pushed.stderr.strip()}",
               file=sys.stderr)

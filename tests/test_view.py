@@ -38,8 +38,15 @@ def test_the_rerun_binary_itself_is_used_not_its_python_wrapper() -> None:
     assert view.find_rerun() == Path(rerun_cli.__file__).parent / "rerun"
 
 
+def record(path: Path) -> None:
+    """A small real recording (``swarmevo view`` refuses an empty one)."""
+    with R.Recording(path, config_toml="[run]\n", walls=np.array([[0, 0, 10, 0]]),
+                     robot_radius=1.0, food_radius=1.0, n_robots=2, every=1) as rec:
+        rec.world_state(0, np.zeros((2, 2)), np.zeros(2), np.zeros(2, bool), None)
+
+
 def run_dir(tmp_path: Path) -> Path:
-    (tmp_path / "recording.rrd").write_bytes(b"")
+    record(tmp_path / "recording.rrd")
     return tmp_path
 
 
@@ -119,9 +126,7 @@ LOOPBACK = "0100007F"  # 127.0.0.1 as /proc/net/tcp writes it
 def test_web_serves_the_page_and_data_on_loopback_only_and_a_signal_stops_it(tmp_path: Path,
                                                                              stop: int) -> None:
     out = tmp_path / "run"
-    with R.Recording(out / "recording.rrd", config_toml="[run]\n", walls=np.array([[0, 0, 10, 0]]),
-                     robot_radius=1.0, food_radius=1.0, n_robots=2, every=1) as rec:
-        rec.world_state(0, np.zeros((2, 2)), np.zeros(2), np.zeros(2, bool), None)
+    record(out / "recording.rrd")
     port, data_port = free_port(), free_port()
     proc = subprocess.Popen([sys.executable, "-m", "swarmevo", "view", str(out), "--web", "--no-browser",
                              "--port", str(port), "--data-port", str(data_port)],

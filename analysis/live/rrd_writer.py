@@ -53,6 +53,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from analysis.rundir import RECORDING
 from comms.runconfig import RunConfig
 from comms.tasks import ray_angles
 from world.config import WorldConfig
@@ -667,14 +668,22 @@ class _Arrows:
         self.ticks, self.rows, self.codes = [], [], []
 
 
-RECORDING_FILE = "recording.rrd"
-
-
 def open_recording(run, world, config_toml: str, walls, out: Path) -> Recording:
     """A Recording of the run with these run and world config sections (comms.runconfig.RunConfig,
     world.config.WorldConfig) into out/recording.rrd."""
-    return Recording(Path(out) / RECORDING_FILE, config_toml=config_toml, walls=walls,
+    return Recording(Path(out) / RECORDING, config_toml=config_toml, walls=walls,
                      robot_radius=world.robot_radius, food_radius=world.food_radius,
                      n_robots=run.robots, every=run.record_every, record_rays=run.record_rays,
                      sensor_range=world.sensor_range, ray_layout=world.ray_layout,
                      live=run.record_live)
+
+
+def write_notice(path: Path, application_id: str, recording_id: str, text: str) -> None:
+    """An .rrd that, loaded after the recording with these ids, replaces its ``notes`` document (the
+    "how to read" view, shown by default) with ``text`` (markdown): how ``swarmevo view`` says in the
+    viewer itself that a recording is damaged. Its static row is newer, so it wins over the original."""
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    rec.save(path)
+    rec.log(NOTES, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.flush()
+    rec.disconnect()

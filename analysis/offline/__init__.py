@@ -1,1 +1,2 @@
-"""After a run: measures, statistics, figures, the experiment report, and reading a recording back."""
+"""After a run: measures, statistics, figures, the experiment report, reading a recording back,
+and checking a run directory."""
