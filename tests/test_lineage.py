@@ -228,7 +228,7 @@ def test_analyze_writes_selection_csv(tmp_path):
     make_run(root, "random-0", "random", seed=2)
     make_run(root, "random-1", "random", seed=3, old=True)  # no lineage: left out
     report = analyze(root)
-    table = read(report.parent / "selection.csv")
+    table = read(report.parent / "selection.csv")  # floats to TABLE_DIGITS significant digits
     assert tuple(table[0]) == ("task", "robots", "steps", "loss", "selection", "generation", "z",
                                "runs", "w_mean", "dz", "S", "T", "S_own", "S_spread", "S_env",
                                "S_task")
@@ -241,10 +241,10 @@ def test_analyze_writes_selection_csv(tmp_path):
         assert (best["task"], best["robots"], best["runs"], random["runs"]) == ("foraging", "4",
                                                                                 "2", "1")
         for key, value in expected(g, 1.5).items():  # the mean of scale 1 and scale 2
-            assert float(best[key]) == pytest.approx(value, abs=1e-12), (g, key)
+            assert float(best[key]) == pytest.approx(value, rel=1e-5, abs=1e-12), (g, key)
         for key, value in expected(g).items():
-            assert float(random[key]) == pytest.approx(value, abs=1e-12), (g, key)
-    assert float(got[("best", "reached", 0)]["S"]) == pytest.approx(11 / 20, abs=1e-12)
+            assert float(random[key]) == pytest.approx(value, rel=1e-5, abs=1e-12), (g, key)
+    assert float(got[("best", "reached", 0)]["S"]) == pytest.approx(11 / 20, rel=1e-5)
     assert (report.parent / "figures" / "selection_foraging.png").is_file()
     text = report.read_text()
     assert "Selection on fitness from lineage" in text

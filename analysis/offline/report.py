@@ -56,6 +56,8 @@ SELECTION_COLUMNS = ("selection", *lineage.MEAN_COLUMNS)
 BEHAVIOUR_COLUMNS = ("selection", "run", "descriptor", "first", "last")
 BEHAVIOUR_SHOWN = ("backward", "flip_rate", "mean_abs_vr", "path", "reached")
 """The descriptors report.md's behaviour table shows (behaviour.csv has them all)."""
+TABLE_DIGITS = 6
+"""Significant digits of selection.csv's and behaviour.csv's floats."""
 SMOOTH = 9
 """Generations in the moving mean of the selection figures."""
 
@@ -191,7 +193,13 @@ def measure_rows(conditions: list[Condition], keys: tuple[str, ...]) -> list[dic
     return rows
 
 
-def _write_csv(path: Path, columns: tuple[str, ...], rows: list[dict[str, object]]) -> None:
+def _write_csv(path: Path, columns: tuple[str, ...], rows: list[dict[str, object]],
+               digits: int | None = None) -> None:
+    """A CSV of `rows`; with `digits`, floats to that many significant digits (for the long
+    per-generation tables, whose full precision would only make them large)."""
+    if digits is not None:
+        rows = [{k: float(f"{v:.{digits}g}") if isinstance(v, float) else v for k, v in r.items()}
+                for r in rows]
     with path.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
@@ -638,11 +646,13 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
     else:  # of an earlier analysis with a varied key
         (out / "levels.csv").unlink(missing_ok=True)
     if selection_rows:
-        _write_csv(out / "selection.csv", (*keys, *SELECTION_COLUMNS), selection_rows)
+        _write_csv(out / "selection.csv", (*keys, *SELECTION_COLUMNS), selection_rows,
+                   digits=TABLE_DIGITS)
     else:  # of an earlier analysis of runs with lineage records
         (out / "selection.csv").unlink(missing_ok=True)
     if behaviour_rows:
-        _write_csv(out / "behaviour.csv", (*keys, *BEHAVIOUR_COLUMNS), behaviour_rows)
+        _write_csv(out / "behaviour.csv", (*keys, *BEHAVIOUR_COLUMNS), behaviour_rows,
+                   digits=TABLE_DIGITS)
     else:
         (out / "behaviour.csv").unlink(missing_ok=True)
     lines += ["## Files", "",
