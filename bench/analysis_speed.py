@@ -22,15 +22,12 @@ import numpy as np
 
 from analysis.offline import lineage
 from analysis.offline.report import analyze
+from comms.generation import COLUMNS, DESCRIPTORS, POOL_COLUMNS, TYPES
 
 TASKS = ("navigation", "foraging")
 SELECTIONS = ("best", "rank", "tournament", "random")
-OLD_COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent", "heard",
-               "chosen_rank")
-COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent",
-           "parent_generation", "heard", "chosen_rank", "path", "displacement", "backward",
-           "mean_vr", "mean_abs_vr", "flip_rate", "min_obstacle")
-POOL_COLUMNS = ("robot", "generation", "sender", "sender_generation", "fitness")
+OLD_COLUMNS = COLUMNS[:8]
+"""generations.csv before the lineage records (the first eight columns)."""
 ROBOTS = 50
 
 
@@ -84,11 +81,13 @@ def _write_lineage(path: Path, robots: np.ndarray, gens: np.ndarray,
     chosen = entries[start + rng.integers(0, heard + 1)]
     fitness = rng.normal(10, 3, robots.size)
     descriptors = rng.random((robots.size, 7))
-    ints = np.column_stack([robots, gens, gens * 2000, gens * 2000 + 1999])
-    rows = np.column_stack([ints, fitness, chosen[:, 2:], heard + 1, np.ones(robots.size),
-                            descriptors])
-    np.savetxt(path / "generations.csv", rows, delimiter=",", header=",".join(COLUMNS),
-               comments="", fmt=["%d"] * 4 + ["%.17g"] + ["%d"] * 4 + ["%.17g"] * 7)
+    values = {"robot": robots, "generation": gens, "start_tick": gens * 2000,
+              "end_tick": gens * 2000 + 1999, "fitness": fitness, "parent": chosen[:, 2],
+              "parent_generation": chosen[:, 3], "heard": heard + 1,
+              "chosen_rank": np.ones(robots.size), **dict(zip(DESCRIPTORS, descriptors.T, strict=True))}
+    np.savetxt(path / "generations.csv", np.column_stack([values[c] for c in COLUMNS]),
+               delimiter=",", header=",".join(COLUMNS), comments="",
+               fmt=["%.17g" if TYPES[c] is float else "%d" for c in COLUMNS])
     np.savetxt(path / "pools.csv", np.column_stack([entries, rng.normal(10, 3, len(entries))]),
                delimiter=",", header=",".join(POOL_COLUMNS), comments="",
                fmt=["%d"] * 4 + ["%.17g"])

@@ -81,6 +81,8 @@ class GenerationRecord(NamedTuple):
 COLUMNS: tuple[str, ...] = tuple(f for f in GenerationRecord._fields if f != "pool")
 """generations.csv's columns, in order (a run that restarts robots adds `incarnation`)."""
 N_COLUMNS = len(COLUMNS)
+DESCRIPTORS: tuple[str, ...] = COLUMNS[COLUMNS.index("path"):]
+"""The behaviour descriptors: the columns from `path` on (robot/behaviour.py makes them)."""
 TYPES: dict[str, type] = {name: GenerationRecord.__annotations__[name] for name in COLUMNS}
 """Each column's type, int or float (TELEMETRY carries an int as u4, a float as f8)."""
 POOL_COLUMNS = ("robot", "generation", "sender", "sender_generation", "fitness")

@@ -47,11 +47,11 @@ from pathlib import Path
 import numpy as np
 
 from analysis.offline.measures import window_start
+from comms import generation
 
 LINEAGE_COLUMNS = ("robot", "generation", "fitness", "parent", "parent_generation")
 """The generations.csv columns a lineage needs; without them a run has none."""
-DESCRIPTORS = ("path", "displacement", "backward", "mean_vr", "mean_abs_vr", "flip_rate",
-               "min_obstacle")
+DESCRIPTORS = generation.DESCRIPTORS
 """Behaviour descriptors taken as z when generations.csv has them."""
 POOL_COLUMNS = ("robot", "generation", "sender", "sender_generation")
 REACHED = "reached"
