@@ -36,7 +36,6 @@ class Child:
     proc: subprocess.Popen
     log: Path
     returncode: int | None = None
-    ended_at: float | None = None
 
 
 @dataclass
@@ -114,8 +113,6 @@ class Launch:
         for c in self.children:
             if c.returncode is None:
                 c.returncode = c.proc.poll()
-                if c.returncode is not None:
-                    c.ended_at = time.monotonic()
 
     def running(self, role: str | None = None) -> list[Child]:
         return [c for c in self.children if c.returncode is None and role in (None, c.role)]

@@ -1,4 +1,4 @@
-"""World settings; defaults are the study's arena (see shared/spec/algorithm.md)."""
+"""World settings; defaults are the study's arena (docs/parameters.md says why each value)."""
 
 from dataclasses import dataclass, field
 

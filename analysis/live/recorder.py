@@ -55,7 +55,6 @@ class RecorderNode:
         self.end: dict | None = None
         self.stats: dict[str, dict] = {}
         self.robot_processes: set[str] = set()
-        self.robot_processes_seen: set[str] = set()
         self.world_gone = False
         self.malformed = self.foreign = 0
         self.received = {"telemetry": 0, "state": 0}
@@ -118,7 +117,6 @@ class RecorderNode:
                 name = key.rsplit("/", 1)[-1]
                 if is_put(kind):
                     self.robot_processes.add(name)
-                    self.robot_processes_seen.add(name)
                 else:
                     self.robot_processes.discard(name)
             elif tag == "alive-world" and not is_put(kind):
