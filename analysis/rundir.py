@@ -152,6 +152,20 @@ def read_json(path: Path) -> dict:
     return data if isinstance(data, dict) else {}
 
 
+def account_failure(summary: dict) -> str | None:
+    """Why a distributed run's account is incomplete (a node alive at END sent no STATS, or
+    counts that must balance do not: docs/protocol.md §8.2), in one line; None if it is complete.
+    An account from before these keys existed counts as complete."""
+    if summary.get("account_complete", True):
+        return None
+    parts = []
+    if missing := summary.get("missing_stats"):
+        parts.append("no STATS from " + ", ".join(missing))
+    for kind, c in (summary.get("unbalanced") or {}).items():
+        parts.append(f"{kind} sent {c['sent']} received {c['received']}")
+    return "the account is incomplete: " + ("; ".join(parts) or "no END")
+
+
 def finish_run(out: Path, summary: dict, failure: str | None) -> dict:
     """The last write of a distributed run: summary.json, or failure.json naming `failure`, with
     `ok` set; the recorder's records.json (folded into it) goes. Returns what was written."""

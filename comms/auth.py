@@ -82,12 +82,23 @@ class MacKeys:
 
     @staticmethod
     def load(path: Path | None) -> "MacKeys | None":
+        """The keys of a file of write_secret_file, or None for no file; ValueError naming the
+        path if it cannot be read or holds no keys."""
         if path is None:
             return None
-        body = json.loads(Path(path).read_text())
-        if "run" in body:
-            return MacKeys(run_secret=bytes.fromhex(body["run"]))
-        return MacKeys(robots={int(i): bytes.fromhex(k) for i, k in body["robots"].items()})
+        try:
+            body = json.loads(Path(path).read_text(encoding="utf-8"))
+        except OSError as e:
+            raise ValueError(f"cannot read {path}: {e.strerror or e}") from None
+        except ValueError:  # not UTF-8, or not JSON
+            body = None
+        try:
+            if "run" in body:
+                return MacKeys(run_secret=bytes.fromhex(body["run"]))
+            return MacKeys(robots={int(i): bytes.fromhex(k) for i, k in body["robots"].items()})
+        except (TypeError, KeyError, ValueError, AttributeError):
+            raise ValueError(f"{path}: expected the JSON of a secret file, {{\"run\": hex}} or "
+                             "{\"robots\": {id: hex}}") from None
 
     def world(self) -> bytes:
         """The world's key (a node holding the run secret only)."""

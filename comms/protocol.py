@@ -27,6 +27,9 @@ from comms import generation, tasks
 from comms.generation import GenerationRecord, PoolEntry
 
 VERSION = 2
+STATS_WAIT_S = 5.0
+"""How long after END the recorder waits for the STATS of every node alive at END (docs/protocol.md
+§8); a world that is the run's router stays up that long (and a second more) for it."""
 
 
 class Kind(IntEnum):

@@ -1,13 +1,16 @@
 """What every node needs from the command line and the run's config.toml."""
 
 import argparse
+import json
+import re
 import signal
+import socket
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-from comms.config import CommsConfig
-from comms.runconfig import ConfigError, RunConfig, load_toml, sections_from_dict
+from comms.runconfig import SECTION_NAMES, ConfigError, RunConfig, load_toml
 
 
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -30,45 +33,137 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
 
 
 def load(path: Path, **sections: type) -> dict[str, Any]:
-    """The run file's sections a node reads, validated as the CLI validates them: [run] and
-    [comms] always, plus `sections` (name=dataclass); ConfigError naming the key otherwise."""
-    return sections_from_dict(load_toml(path),
-                              {"run": RunConfig, "comms": CommsConfig, **sections})
+    """Every section of the run file by name, validated as `swarmevo run` validates it
+    (swarmevo.config.config_from_dict: every section and key, run.selection against the
+    registry); ConfigError naming the key otherwise. `sections` is accepted and ignored."""
+    from swarmevo.config import config_from_dict
+
+    config = config_from_dict(load_toml(path))
+    return {name: getattr(config, name) for name in SECTION_NAMES}
 
 
 def join(parser: argparse.ArgumentParser, args: argparse.Namespace, listen: list[str] = (),
-         bounded_output: bool = False, **sections: type) -> tuple[dict[str, Any], Any, Any]:
-    """What every node does first: SIGTERM -> SystemExit, read the config (`load`), open the
-    session (a client of the run's router, or the router itself when `listen` is given;
-    bounded_output as in session.open_session). A bad config value exits 2, an unreachable
-    router (or an endpoint that cannot be listened on) exits 1, each with one line naming it.
+         bounded_output: bool = False, check: Callable[[dict[str, Any]], None] | None = None,
+         **sections: type) -> tuple[dict[str, Any], Any, Any]:
+    """What every node does first: SIGTERM -> SystemExit, validate the whole run file (`load`),
+    the credential and secret files and the endpoints, then open the session (a client of the
+    run's router, or the router itself when `listen` is given; bounded_output as in
+    session.open_session). check(config) may raise ValueError for the node's own flags. Bad
+    input exits 2, an unreachable or refusing router (or an endpoint that cannot be listened
+    on) exits 1, each with one line naming it. `sections` is ignored (every section is read).
     Returns (config sections, protocol.KeyExprs, zenoh session); close the session in `finally`."""
     import zenoh
 
+    from comms import auth
     from comms.protocol import KeyExprs
+    from comms.session import config as zenoh_config
     from comms.session import open_session
+
+    def fail(code: int, message: str) -> NoReturn:
+        parser.exit(code, f"{parser.prog}: {message}\n")
 
     exit_on_sigterm()
     try:
-        config = load(args.config, **sections)
-        keys = KeyExprs(args.run_id)
+        config = load(args.config)
     except ConfigError as e:
-        parser.exit(2, f"{parser.prog}: {e}\n")
+        fail(2, str(e))
+    try:
+        keys = KeyExprs(args.run_id)
     except ValueError as e:
-        parser.exit(2, f"{parser.prog}: --run-id: {e}\n")
+        fail(2, f"--run-id: {e}")
     try:
         security = _security(args.credentials, keys, config["run"], bool(listen))
     except ValueError as e:
-        parser.exit(2, f"{parser.prog}: --credentials: {e}\n")
+        fail(2, f"--credentials: {e}")
+    try:
+        auth.MacKeys.load(args.secret_file)
+    except ValueError as e:
+        fail(2, f"--secret-file: {e}")
+    if check is not None:
+        try:
+            check(config)
+        except ValueError as e:
+            fail(2, str(e))
+    base = None
+    if args.zenoh_config is not None:
+        try:
+            base = zenoh.Config.from_file(str(args.zenoh_config))
+        except zenoh.ZError as e:
+            fail(2, f"--zenoh-config: {args.zenoh_config}: {_zenoh_text(e)}")
+    try:
+        zenoh_config("router" if listen else "client", args.connect, listen, args.zenoh_config,
+                     **security)
+    except zenoh.ZError as e:
+        fail(2, f"{'--listen' if listen else '--connect'}: {_zenoh_text(e)}")
+    if listen:
+        endpoints = list(listen)
+    else:
+        endpoints = list(args.connect) or _endpoints(base, "connect/endpoints")
+        if not endpoints:
+            alt = " (or --listen, to be the router)" if hasattr(args, "listen") else ""
+            where = f"; --zenoh-config {args.zenoh_config} names no connect endpoint" if base else ""
+            fail(2, f"--connect: required{alt}: the run's zenoh router, e.g. tcp/127.0.0.1:7447"
+                    f"{where}")
     try:
         session = open_session("router" if listen else "client", args.connect, listen,
                                config_file=args.zenoh_config, bounded_output=bounded_output,
                                **security)
-    except zenoh.ZError:
-        where = ", ".join(listen or args.connect) or f"the endpoints of {args.zenoh_config}"
-        doing = "cannot listen on" if listen else "cannot reach the zenoh router at"
-        parser.exit(1, f"{parser.prog}: {doing} {where}\n")
+    except zenoh.ZError as e:
+        if listen:
+            fail(1, f"cannot listen on {', '.join(endpoints)}: {_zenoh_text(e)}")
+        fail(1, _not_joined(endpoints, args.credentials))
     return config, keys, session
+
+
+def _zenoh_text(e: Exception) -> str:
+    """A zenoh error's message without the Rust source locations it carries."""
+    text = str(e)
+    inner = re.search(r'msg: "(.*?)"', text)
+    if inner:
+        text = inner.group(1)
+    return re.sub(r"\s+at \S+\.rs:\d+\.?", "", text).strip()
+
+
+def _endpoints(conf: Any, key: str) -> list[str]:
+    """The endpoints a zenoh Config lists at key (a list, or lists by role)."""
+    if conf is None:
+        return []
+    found = json.loads(conf.get_json(key) or "[]")
+    if isinstance(found, dict):
+        return [e for v in found.values() for e in (v if isinstance(v, list) else [v])]
+    return list(found) if isinstance(found, list) else []
+
+
+def _listening(endpoint: str) -> bool | None:
+    """Whether something accepts a TCP connection at a tcp/ or tls/ endpoint; None for another
+    protocol (not probed)."""
+    proto, _, address = endpoint.partition("/")
+    if proto not in ("tcp", "tls"):
+        return None
+    host, _, port = re.split(r"[?#]", address, maxsplit=1)[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=2.0):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
+def _not_joined(endpoints: list[str], credentials: Path | None) -> str:
+    """Why a client session did not open. zenoh 1.10 raises the same error ("Unable to connect
+    to any of [...]") whether nothing listens at the endpoint or the router there refused the
+    login, so a TCP connection to the endpoint tells the two apart."""
+    where = ", ".join(endpoints)
+    probed = [_listening(e) for e in endpoints]
+    up = [e for e, ok in zip(endpoints, probed, strict=True) if ok]
+    if up:
+        why = f"it did not accept the credential in {credentials} (--credentials)" if credentials \
+            else "it asks for a credential (--credentials) or its transport settings differ"
+        return f"the zenoh router at {', '.join(up)} refused the session: {why}"
+    if all(ok is False for ok in probed):
+        return f"cannot reach the zenoh router at {where}: nothing accepts a connection there"
+    login = f", or it refused the credential in {credentials}" if credentials else \
+        ", or it refused the session"
+    return f"cannot reach the zenoh router at {where}{login}"
 
 
 def _security(path: Path | None, keys: Any, run: RunConfig, router: bool) -> dict[str, Any]:

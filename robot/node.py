@@ -6,7 +6,6 @@ deliveries, step the batch, publish TELEMETRY for finished generations, BROADCAS
 robots, then ACT for every robot, with flags saying what was sent.
 """
 
-import sys
 import time
 from functools import partial
 from typing import Any
@@ -230,9 +229,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ids = parse_ids(args.ids)
     except ValueError as e:
-        p.error(str(e))
+        p.exit(2, f"{p.prog}: {e}\n")
+
+    def check(config: dict) -> None:
+        n = config["run"].robots
+        if not ids or ids[-1] >= n:
+            raise ValueError(f"--ids {args.ids!r}: allowed: ids within 0..{n - 1} (run.robots = {n})")
+
     config, keys, session = runfile.join(p, args, bounded_output=len(ids) <= SMALL_PROCESS,
-                                         robot=RobotConfig, world=WorldConfig)
+                                         check=check)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
@@ -248,8 +253,5 @@ def main(argv: list[str] | None = None) -> int:
                                                  node.stats()))
         time.sleep(0.05)
         return 0
-    except ValueError as e:
-        print(f"{p.prog}: {e}", file=sys.stderr)
-        return 2
     finally:
         session.close()

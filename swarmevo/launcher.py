@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.rundir import RECORDS, finish_run, read_json, start_run, write_text_atomic
+from analysis.rundir import RECORDS, account_failure, finish_run, read_json, start_run, write_text_atomic
 from comms import access, auth
 from comms import protocol as P
 from comms.session import free_port, open_session
@@ -346,8 +346,9 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
 
 def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[str, Any]:
     """The recorder's account of the run (records.json) with the launcher's view added, written
-    last as summary.json, or as failure.json if the run failed: this is the one process that
-    writes them, so a run directory with summary.json is always a finished run."""
+    last as summary.json, or as failure.json if the run failed (records or account incomplete):
+    this is the one process that writes them, so a run directory with summary.json is always a
+    finished run."""
     summary = read_json(launch.out / RECORDS) or {"mode": "distributed", "records_complete": False}
     roles: dict[str, int] = {}
     for c in launch.children:
@@ -362,4 +363,6 @@ def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[st
                              if c.returncode not in (0, None)}
     if failure is None and not summary.get("records_complete"):
         failure = "the records are incomplete"
+    if failure is None:
+        failure = account_failure(summary)
     return finish_run(launch.out, summary, failure)

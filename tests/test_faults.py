@@ -78,14 +78,16 @@ def test_a_node_whose_router_is_unreachable_exits_naming_the_endpoint(tmp_path):
                             "--connect", nowhere, *extra], capture_output=True, text=True,
                            timeout=120)
         assert (r.returncode, r.stdout, r.stderr) == (
-            1, "", f"python -m {module}: cannot reach the zenoh router at {nowhere}\n")
+            1, "", f"python -m {module}: cannot reach the zenoh router at {nowhere}: nothing "
+                   "accepts a connection there\n")
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         busy = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
         r = subprocess.run([sys.executable, "-m", "world", "--config", str(conf), "--run-id", "x",
                             "--listen", busy], capture_output=True, text=True, timeout=120)
-    assert (r.returncode, r.stderr) == (1, f"python -m world: cannot listen on {busy}\n")
+    assert r.returncode == 1 and r.stderr.startswith(f"python -m world: cannot listen on {busy}")
+    assert r.stderr.count("\n") == 1
 
 
 def test_a_credential_that_is_bad_or_refused_exits_naming_it(tmp_path):
@@ -110,8 +112,9 @@ def test_a_credential_that_is_bad_or_refused_exits_naming_it(tmp_path):
         wrong = access.write_credentials(tmp_path / "wrong.txt",
                                          [access.Credential("robots-0-1", "guess")])
         r = robot(wrong)
-        assert (r.returncode, r.stderr) == (
-            1, f"python -m robot: cannot reach the zenoh router at {endpoint}\n")
+        assert (r.returncode, r.stderr) == (  # refused, not unreachable: the port answers
+            1, f"python -m robot: the zenoh router at {endpoint} refused the session: it did not "
+               f"accept the credential in {wrong} (--credentials)\n")
     finally:
         router.close()
     (tmp_path / "strangers.txt").write_text("admin:secret\n")

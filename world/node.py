@@ -267,6 +267,15 @@ class WorldNode:
                     return
                 self.wait(0.05)
 
+    def wait_for_recorder(self, limit: float) -> None:
+        """Until the recorder's liveliness token goes (its account is written) or `limit` seconds:
+        a world that is the run's router keeps it up while late STATS can still reach the
+        recorder."""
+        end = time.monotonic() + limit
+        with self.lock:
+            while "recorder" in self.others and time.monotonic() < end:
+                self.wait(0.05)
+
     def finish(self, result: dict) -> None:
         stats = {"role": "world", "malformed": self.malformed, "foreign": self.foreign,
                  "sent": self.sent, "received": self.received, **result}
@@ -281,7 +290,7 @@ def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m world
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="act as the run's zenoh router, listening here (e.g. tcp/127.0.0.1:7447)")
     args = parser.parse_args(argv)
-    config, keys, session = runfile.join(parser, args, args.listen, world=WorldConfig)
+    config, keys, session = runfile.join(parser, args, args.listen)
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
@@ -296,7 +305,10 @@ def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m world
             if finish:
                 finish()
         node.finish(result)
-        time.sleep(0.1)
+        if args.listen:
+            node.wait_for_recorder(P.STATS_WAIT_S + 1.0)
+        else:
+            time.sleep(0.1)
         return 0
     except TimeoutError as e:
         print(e, file=sys.stderr)

@@ -22,6 +22,7 @@ from analysis.rundir import (
     RECORDS,
     GenerationsWriter,
     SwarmFitness,
+    account_failure,
     finish_run,
     write_json_atomic,
 )
@@ -33,7 +34,12 @@ from comms.session import Mailbox, is_put, router_lost
 from robot.config import RobotConfig
 from world.config import WorldConfig
 
-STATS_WAIT_S = 5.0
+STATS_WAIT_S = P.STATS_WAIT_S
+"""How long after END the recorder waits for the STATS of every node alive at END (§8 step 9)."""
+BOTH_CLOCKS = ("sense", "telemetry", "state")
+LOCKSTEP_ONLY = ("act", "broadcast", "inbox")
+"""The message kinds whose counts must balance (docs/protocol.md §8.2); state, broadcast and
+inbox only with the broker in the world, act, broadcast and inbox only in lockstep."""
 _NONE = np.zeros(0, dtype=np.int64)
 
 
@@ -44,6 +50,7 @@ class RecorderNode:
         self.n = run.robots
         self.steps = run.steps
         self.lockstep = run.lockstep
+        self.broker_hosted = run.broker_in == "world"
         self.observer = observer
         self.foraging = tasks.task(run.task).food
         self.incarnations = run.restart_robots
@@ -55,6 +62,7 @@ class RecorderNode:
         self.end: dict | None = None
         self.stats: dict[str, dict] = {}
         self.robot_processes: set[str] = set()
+        self.awaited: set[str] | None = None  # the nodes alive at END, whose STATS it waits for
         self.world_gone = False
         self.malformed = self.foreign = 0
         self.received = {"telemetry": 0, "state": 0}
@@ -109,6 +117,7 @@ class RecorderNode:
                     self.observer.deliveries(lost.tick, _NONE, _NONE, lost.senders, lost.receivers)
             elif tag == "end":
                 self.end = P.decode_json(payload, P.Kind.END)[1]
+                self.awaited = self._alive_now()
                 self._draw()
             elif tag == "stats":
                 body = P.decode_stats(payload)[1]
@@ -202,10 +211,56 @@ class RecorderNode:
             return False
         return not self.lockstep or self.written_through >= self.steps - 1
 
+    def _alive_now(self) -> set[str]:
+        return {"world/world", "broker/broker"} | {f"robots/{p}" for p in self.robot_processes}
+
+    def missing_stats(self) -> list[str]:
+        """The nodes alive at END (or now, before END) whose STATS is not in. A process whose
+        token goes after END (it exited, or its lease lapsed while it was stopped) stays awaited:
+        its STATS may still come, and the account is not complete without it."""
+        need = self.awaited if self.awaited is not None else self._alive_now()
+        return sorted(need - self.stats.keys())
+
     def stats_complete(self) -> bool:
-        need = {"world/world", "broker/broker"}
-        need |= {f"robots/{p}" for p in self.robot_processes}
-        return need <= self.stats.keys()
+        return not self.missing_stats()
+
+    def unbalanced(self, messages: dict[str, dict[str, int]]) -> tuple[list[str], dict]:
+        """(the kinds checked, {kind: {"sent", "received"}} of those that do not balance).
+
+        Checked only when every robot id is in a STATS or an awaited process's name, no robot was
+        lost or refused and no node counted anything malformed or foreign (otherwise counts
+        legitimately differ). sense, telemetry: received == sent; state: the recorder and the
+        hosted broker each receive every one. Lockstep with no late robot: act == sent,
+        broadcast == sent (hosted broker), inbox: 0 <= sent - received <= N (the INBOX of the
+        last tick may come after END)."""
+        end = self.end or {}
+        ids: set[int] = set()
+        for name in self.stats.keys() | (self.awaited or set()):
+            if name.startswith("robots/"):
+                a, _, b = name.removeprefix("robots/").partition("-")
+                if a.isdigit() and b.isdigit():
+                    ids.update(range(int(a), int(b) + 1))
+        counts = [self.malformed, self.foreign, *(int(v.get(k, 0)) for v in self.stats.values()
+                                                   for k in ("malformed", "foreign"))]
+        if self.end is None or not set(range(self.n)) <= ids or any(counts) \
+                or end.get("robots_lost") or end.get("robots_refused"):
+            return [], {}
+        kinds = ["sense", "telemetry"] + (["state"] if self.broker_hosted else [])
+        if self.lockstep and not end.get("late"):
+            kinds += ["act"] + (["broadcast", "inbox"] if self.broker_hosted else [])
+        bad = {}
+        for kind in kinds:
+            c = messages.get(kind, {"sent": 0, "received": 0})
+            sent, received = c["sent"], c["received"]
+            if kind == "state":
+                ok = received == 2 * sent
+            elif kind == "inbox":
+                ok = 0 <= sent - received <= self.n
+            else:
+                ok = received == sent
+            if not ok:
+                bad[kind] = {"sent": sent, "received": received}
+        return kinds, bad
 
     def summary(self, wall_total: float) -> dict:
         end = self.end or {}
@@ -221,6 +276,8 @@ class RecorderNode:
         malformed = self.malformed + sum(int(n.get("malformed", 0)) for n in
                                           [world, broker, *robots])
         foreign = self.foreign + sum(int(n.get("foreign", 0)) for n in [world, broker, *robots])
+        missing = self.missing_stats()
+        checked, unbalanced = self.unbalanced(messages)
         return {
             "mode": "distributed", "clock": end.get("clock"),
             "ticks": end.get("ticks"), "wall_s": end.get("wall_s"),
@@ -239,6 +296,8 @@ class RecorderNode:
             "records_complete": self.complete,
             "stats_from": sorted(self.stats),
             "messages": messages,
+            "account_complete": self.end is not None and not missing and not unbalanced,
+            "missing_stats": missing, "unbalanced": unbalanced, "balance_checked": checked,
         }
 
     def close(self) -> None:
@@ -281,7 +340,13 @@ def main(argv: list[str] | None = None) -> int:
             if node.complete and node.stats_complete():
                 break
             if stop_at is not None and time.monotonic() > stop_at:
+                print(f"recorder: no STATS from {', '.join(node.missing_stats()) or 'nobody'} "
+                      f"{STATS_WAIT_S:g} s after END", file=sys.stderr)
                 break
+            if item is None and node.end is not None and router_lost(session):
+                print("recorder: the router went away after END; no STATS from "
+                      f"{', '.join(node.missing_stats()) or 'nobody'}", file=sys.stderr)
+                break  # nothing more can arrive
             if item is None and node.end is None and router_lost(session):
                 node.world_gone = True
             if node.world_gone and node.end is None:
@@ -290,7 +355,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = node.summary(time.perf_counter() - start)
         node.close()
         if args.write_summary:
-            finish_run(args.out, summary, None if node.complete else "the records are incomplete")
+            finish_run(args.out, summary, "the records are incomplete" if not node.complete
+                       else account_failure(summary))
         else:
             write_json_atomic(args.out / RECORDS, summary)
         token.undeclare()
