@@ -37,9 +37,10 @@ class RunConfig:
     distributed mode, the clock, the lockstep deadline, robots per process and the broker's host.
 
     `selection` names a method of robot.selection's registry, which comms cannot see: the one
-    validator (swarmevo/config.py) checks it, for the CLI and, before it joins, every node. `plugins` names modules (comma-separated)
-    that every process of the run imports before it checks the rest of the run file, so that the
-    selection methods and tasks they register are known everywhere."""
+    validator (swarmevo/config.py) checks it, for the CLI and, before it joins, every node.
+    `plugins` names modules (comma-separated) that every process of the run imports before it
+    checks the rest of the run file, so that the selection methods and tasks they register are
+    known everywhere."""
 
     mode: str = field(default="distributed", metadata={"choices": MODES})
     task: str = field(default="foraging", metadata={"choices": lambda: tuple(tasks.TASKS)})
