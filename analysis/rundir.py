@@ -30,6 +30,25 @@ RECORDING = "recording.rrd"
 GENERATION_COLUMNS = generation.COLUMNS
 
 
+def read_columns(path: Path, wanted: Sequence[str], required: Sequence[str] = (),
+                 dtype: type = float) -> dict[str, np.ndarray] | None:
+    """The `wanted` columns of a record file (generations.csv, pools.csv) that it has, by header
+    name, as `dtype` arrays; None without the file or without every `required` column."""
+    try:
+        with open(path) as f:
+            header = f.readline().strip().split(",")
+    except FileNotFoundError:
+        return None
+    if not set(required) <= set(header):
+        return None
+    names = [c for c in wanted if c in header]
+    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=dtype,
+                       usecols=[header.index(c) for c in names])
+    if table.size == 0:
+        table = np.zeros((0, len(names)), dtype=dtype)
+    return {c: table[:, k] for k, c in enumerate(names)}
+
+
 def format_row(row: Sequence) -> str:
     """One CSV line; floats in repr form so a re-read gives the same value."""
     return ",".join(repr(float(v)) if isinstance(v, float) else str(int(v)) for v in row) + "\n"

@@ -85,5 +85,8 @@ DESCRIPTORS: tuple[str, ...] = COLUMNS[COLUMNS.index("path"):]
 """The behaviour descriptors: the columns from `path` on (robot/behaviour.py makes them)."""
 TYPES: dict[str, type] = {name: GenerationRecord.__annotations__[name] for name in COLUMNS}
 """Each column's type, int or float (TELEMETRY carries an int as u4, a float as f8)."""
-POOL_COLUMNS = ("robot", "generation", "sender", "sender_generation", "fitness")
-"""pools.csv's columns: one row per entry of the population each robot selected from."""
+POOL_TYPES: dict[str, type] = {"robot": int, "generation": int, "sender": int,
+                               "sender_generation": int, "fitness": float}
+"""pools.csv's columns and their types: one row per entry of the population each robot selected
+from (its owner, then PoolEntry's fields)."""
+POOL_COLUMNS = tuple(POOL_TYPES)

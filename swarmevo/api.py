@@ -195,8 +195,7 @@ def _read_records(path: Path, types: Mapping[str, type]) -> Table:
 
 
 GENERATION_TYPES = {**records.TYPES, "incarnation": int}
-POOL_TYPES = {"robot": int, "generation": int, "sender": int, "sender_generation": int,
-              "fitness": float}
+POOL_TYPES = records.POOL_TYPES
 
 
 def _stack(parts: Sequence[tuple[Mapping[str, Any], Table]]) -> Table:

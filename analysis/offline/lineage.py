@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.offline.measures import window_start
+from analysis.rundir import GENERATIONS, POOLS, read_columns
 from comms import generation
 
 LINEAGE_COLUMNS = ("robot", "generation", "fitness", "parent", "parent_generation")
@@ -63,23 +64,6 @@ MEAN_COLUMNS = ("generation", "z", "runs", "w_mean", "dz", "S", "T", "S_own", "S
 """A condition's mean over runs, one row per generation and z."""
 _TERMS = ("S", "S_own", "S_spread", "S_env", "S_task")
 _WEIGHTS = ("w", "w_own", "w_spread", "w_env", "w_task")
-
-
-def _read_columns(path: Path, wanted: Sequence[str], required: Sequence[str], dtype: type = float
-                  ) -> dict[str, np.ndarray] | None:
-    """The `wanted` columns of a CSV that exist, by header name; None without the file or without
-    every `required` column."""
-    try:
-        with open(path) as f:
-            header = f.readline().strip().split(",")
-    except FileNotFoundError:
-        return None
-    if not set(required) <= set(header):
-        return None
-    names = [c for c in wanted if c in header]
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=dtype,
-                       usecols=[header.index(c) for c in names])
-    return {c: table[:, k] for k, c in enumerate(names)}
 
 
 @dataclass(frozen=True)
@@ -153,11 +137,11 @@ def lineage(columns: Mapping[str, np.ndarray], pools: Mapping[str, np.ndarray] |
 def read_lineage(directory: Path) -> Lineage | None:
     """A run directory's lineage from generations.csv and pools.csv (if any); None when
     generations.csv is missing or has no lineage columns. ValueError on a malformed file."""
-    table = _read_columns(Path(directory) / "generations.csv", (*LINEAGE_COLUMNS, *DESCRIPTORS),
+    table = read_columns(Path(directory) / GENERATIONS, (*LINEAGE_COLUMNS, *DESCRIPTORS),
                           LINEAGE_COLUMNS)
     if table is None:
         return None
-    pools = _read_columns(Path(directory) / "pools.csv", POOL_COLUMNS, POOL_COLUMNS, np.int64)
+    pools = read_columns(Path(directory) / POOLS, POOL_COLUMNS, POOL_COLUMNS, np.int64)
     return lineage(table, pools)
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.rundir import read_columns
 from robot import selection
 from robot.config import RobotConfig
 
@@ -30,17 +31,10 @@ def read_selections(path: Path, horizon: int | None = None) -> np.ndarray | None
     """(robot, generation, parent, heard, chosen_rank) rows of a generations.csv, generations
     below `horizon` only (all when None); None without a generations.csv or without those
     columns (runs made before chosen_rank was recorded)."""
-    try:
-        with open(path) as f:
-            header = f.readline().strip().split(",")
-    except FileNotFoundError:
+    table = read_columns(path, COLUMNS, COLUMNS, np.int64)
+    if table is None:
         return None
-    if not set(COLUMNS) <= set(header):
-        return None
-    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.int64,
-                      usecols=[header.index(c) for c in COLUMNS])
-    if rows.size == 0:
-        return np.zeros((0, len(COLUMNS)), dtype=np.int64)
+    rows = np.column_stack([table[c] for c in COLUMNS])
     if horizon is not None:
         rows = rows[rows[:, 1] < horizon]
     return rows
