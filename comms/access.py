@@ -10,11 +10,20 @@ its credential file and the run's config: `world`, `broker`, `recorder`, `launch
 A credential file is zenoh's usrpwd dictionary format: one `user:password` line per credential,
 ASCII. A client's file holds its own line; the router's holds every node's. Files are written
 0600 (comms/access.write_credentials).
+
+One live session per credential: a credential logs in under one zenoh session id, derived from
+it (`session_id`), and the router's access control lets that user act only from that id. zenoh
+refuses a session whose id is already connected, so a second session with a live node's
+credential is refused if it takes the node's id, and can say and hear nothing if it takes
+another (`unpinned`, which the router's host polls and counts: docs/protocol.md §1.3).
 """
 
+import hashlib
 import os
 import re
 import secrets
+import sys
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +46,64 @@ class Credential:
 
     def line(self) -> str:
         return f"{self.user}:{self.password}"
+
+
+def session_id(credential: Credential) -> str:
+    """The zenoh session id (zid) a credential logs in under: "1" and the first 31 hex digits of
+    SHA-256 of its `user:password` line (the leading "1": zenoh prints a zid without leading
+    zeros, so every id prints as these 32 digits)."""
+    return "1" + hashlib.sha256(credential.line().encode("ascii")).hexdigest()[:31]
+
+
+def unpinned(session: Any, pinned: set[str]) -> set[str]:
+    """The ids of the client sessions connected to a router (`session` is the router's own)
+    that are not one of the `pinned` session ids: sessions that logged in with a run credential
+    under another id, whose every message its access control denies."""
+    me = str(session.info.zid())
+    found = set()
+    for reply in session.get(f"@/{me}/session/transport/unicast/*", timeout=1.0):
+        if reply.ok is not None:
+            zid = str(reply.ok.key_expr).rsplit("/", 1)[-1]
+            if zid not in pinned:
+                found.add(zid)
+    return found
+
+
+class SessionWatch:
+    """In the router's host: polls `unpinned` every `every_s` seconds, from a daemon thread, and
+    names each such session once on stderr; `seen` is every one found. A session that comes and
+    goes between two polls is missed, but could not have said anything."""
+
+    def __init__(self, session: Any, credentials: Iterable[Credential], every_s: float = 0.5
+                 ) -> None:
+        self.session, self.every_s = session, every_s
+        self.pinned = {session_id(c) for c in credentials}
+        self.seen: set[str] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, name="session-watch", daemon=True)
+        self._thread.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(self.every_s):
+            try:
+                found = unpinned(self.session, self.pinned)
+            except Exception:  # the session is closing
+                return
+            for zid in sorted(found - self.seen):
+                print(f"router: session {zid} logged in with a run credential under another "
+                      "session id: its messages are denied (docs/protocol.md §1.3)",
+                      file=sys.stderr, flush=True)
+            self.seen |= found
+
+    def stop(self) -> int:
+        """Stop polling (one last poll first); the number of such sessions seen."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        try:
+            self.seen |= unpinned(self.session, self.pinned)
+        except Exception:
+            pass
+        return len(self.seen)
 
 
 def robots_user(first: int, last: int) -> str:
@@ -157,19 +224,23 @@ def permissions(keys: KeyExprs, user: str, robots: int, broker_in_world: bool = 
     return allow
 
 
-def access_control(keys: KeyExprs, users: Iterable[str], robots: int,
+def access_control(keys: KeyExprs, credentials: Iterable[Credential], robots: int,
                    broker_in_world: bool = True, record: bool = True) -> dict[str, Any]:
-    """zenoh's `access_control` section for a router whose clients are `users`: default deny,
-    one subject and one policy per user, one rule per (message, flow) it is allowed."""
+    """zenoh's `access_control` section for a router whose clients hold `credentials`: default
+    deny, one subject (the user, from its session id only) and one policy per credential, one
+    rule per (message, flow) it is allowed."""
     rules, subjects, policies = [], [], []
-    for u, user in enumerate(dict.fromkeys(users)):
+    by_user: dict[str, Credential] = {}
+    for c in credentials:
+        by_user.setdefault(c.user, c)
+    for u, (user, credential) in enumerate(by_user.items()):
         allowed = permissions(keys, user, robots, broker_in_world, record)
         ids = []
         for k, ((message, flow), exprs) in enumerate(allowed.items()):
             ids.append(f"u{u}r{k}")
             rules.append({"id": ids[-1], "messages": [message], "flows": [flow],
                           "permission": "allow", "key_exprs": list(dict.fromkeys(exprs))})
-        subjects.append({"id": f"u{u}", "usernames": [user]})
+        subjects.append({"id": f"u{u}", "usernames": [user], "zids": [session_id(credential)]})
         policies.append({"id": f"p{u}", "subjects": [f"u{u}"], "rules": ids})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

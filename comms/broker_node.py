@@ -16,6 +16,7 @@ import zenoh
 
 from comms import auth, random_streams, runfile, tasks
 from comms import protocol as P
+from comms.account import Account
 from comms.broker import Broker
 from comms.config import CommsConfig
 from comms.runconfig import RunConfig
@@ -39,9 +40,9 @@ class BrokerNode:
         self.poses: dict[int, np.ndarray] = {}
         self.flags: dict[int, np.ndarray] = {}
         self.next_tick: int | None = None
-        self.missing = self.malformed = self.foreign = 0
-        self.sent = {"inbox": 0}
-        self.received = {"broadcast": 0, "state": 0}
+        self.missing = 0
+        self.account = Account(received=("broadcast", "state"), sent=("inbox",))
+        self.sent, self.received = self.account.sent, self.account.received
         self.ended = False
         self.world_gone = False
         self._waiting_since: float | None = None
@@ -76,74 +77,90 @@ class BrokerNode:
         for key, payload, tag in self.broadcasts.drain():
             taken += 1
             rid = sender_of.get(key)
-            if rid is None:
-                malformed += 1
+            if rid is None:  # a key of no robot of the run
+                forged += 1
                 continue
             if keys is not None and (tag is None or not verify(keys[rid], payload, tag)):
                 forged += 1
                 continue
-            if lockstep:
-                tick = peek(payload)
-                if tick < floor:
-                    continue
-            else:
+            tick = peek(payload)
+            if tick < 0:
+                malformed += 1
+                continue
+            if not lockstep:
                 tick = 0
+            elif tick < floor:  # for a tick already routed: checked, then dropped
+                self.account.count(self._verdict(rid, payload))
+                continue
             slot = pending.get(tick)
             if slot is None:
                 slot = pending[tick] = {}
             old = slot.get(rid)
-            if old is None or self._keep_new(rid, old, payload):
+            if old is None:
                 slot[rid] = payload
+            else:
+                self._settle(slot, rid, old, payload)
         self.received["broadcast"] += taken
-        self.foreign += forged
-        self.malformed += malformed
+        self.account.foreign += forged
+        self.account.malformed += malformed
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         try:
             if tag == "state":
+                self.received["state"] += 1
                 self._on_state(P.State.decode(payload))
             elif tag == "rejected":  # a STATE not from the world
                 self.received["state"] += 1
-                self.foreign += 1
+                self.account.foreign += 1
             elif tag == "end":
                 P.decode_json(payload, P.Kind.END)
                 self.ended = True
             elif tag == "alive-world" and not is_put(kind):
                 self.world_gone = True
         except P.MalformedMessage:
-            self.malformed += 1
+            self.account.malformed += 1
         self.lock.notify_all()
 
-    def _keep_new(self, rid: int, old: bytes, new: bytes) -> bool:
-        """Two payloads in one slot (garbage, or realtime's newer one): the new one replaces the
-        old unless it is invalid and the old one is not; the one let go is counted here."""
-        if self._valid_broadcast(rid, new):
-            if self.lockstep and self._valid_broadcast(rid, old):
-                self.foreign += 1  # a second valid BROADCAST(t) for one robot: keep the first
-                return False
-            self.malformed += not self._valid_broadcast(rid, old)
-            return True
-        if self._valid_broadcast(rid, old):
-            self.malformed += 1
-            return False
-        self.malformed += 1
-        return True
+    def _settle(self, slot: dict[int, bytes], rid: int, old: bytes, new: bytes) -> None:
+        """A second payload in robot rid's slot. The one kept is valid if either is; each one
+        let go is counted once: by its verdict, or, if valid, as rejected (lockstep: the first
+        BROADCAST(t) counts) or not at all (realtime: the newer one replaces the older)."""
+        v_old, v_new = self._verdict(rid, old), self._verdict(rid, new)
+        if v_old is None and v_new is None:
+            if self.lockstep:
+                self.account.rejected += 1
+            else:
+                slot[rid] = new
+            return
+        if v_old is not None:
+            self.account.count(v_old)
+            if v_new is None:
+                slot[rid] = new
+            else:
+                self.account.count(v_new)
+                del slot[rid]
+        else:
+            self.account.count(v_new)
 
-    def _valid_broadcast(self, rid: int, payload: bytes) -> bool:
+    def _verdict(self, rid: int, payload: bytes) -> str | None:
+        """None for a valid BROADCAST of robot rid; else the counter it goes to."""
         try:
-            return P.Broadcast.decode(payload, self.genes).sender == rid
+            b = P.Broadcast.decode(payload, self.genes)
         except P.MalformedMessage:
-            return False
+            return "malformed"
+        return None if b.sender == rid else "foreign"
 
     def _decode_broadcasts(self, got: dict[int, bytes], wanted: np.ndarray) -> np.ndarray:
-        """Fill generation/fitness/genomes rows of valid broadcasts; returns who broadcast."""
-        wanted_ids = wanted.tolist()
-        senders = sorted(i for i in got if wanted_ids[i])
+        """Check every payload of a slot (the verdicts counted); fill generation/fitness/genomes
+        rows of the valid ones `wanted` announces (a valid one it does not announce is of a late
+        robot: dropped); returns who broadcast."""
+        senders = sorted(got)
         rec, index = P.decode_broadcasts([got[i] for i in senders], self.genes)
         ids = np.asarray(senders, dtype=np.int64)[index]
         ok = rec["sender"] == ids
-        self.foreign += int((~ok).sum())
-        self.malformed += len(senders) - len(index)
+        self.account.foreign += int((~ok).sum())
+        self.account.malformed += len(senders) - len(index)
+        ok &= wanted[ids]
         ids = ids[ok]
         self._generation[ids] = rec["generation"][ok]
         self._fitness[ids] = rec["fitness"][ok]
@@ -154,10 +171,9 @@ class BrokerNode:
 
     def _on_state(self, s: P.State) -> None:
         if s.flags.size != self.n:
-            self.malformed += 1
+            self.account.malformed += 1
             return
         self.take_broadcasts()
-        self.received["state"] += 1
         if self.next_tick is None:  # routing starts at the first tick seen (a restarted broker)
             self.next_tick = s.tick
         self.poses[s.tick] = s.poses[:, :2].copy()
@@ -248,10 +264,14 @@ class BrokerNode:
     def stats(self) -> dict:
         c = self.core
         return {"role": "broker", "broadcasts": c.broadcasts, "deliveries": c.deliveries,
-                "lost": c.lost, "missing_broadcasts": self.missing, "malformed": self.malformed,
-                "foreign": self.foreign, "sent": self.sent, "received": self.received}
+                "lost": c.lost, "missing_broadcasts": self.missing, **self.account.stats()}
 
     def finish(self) -> None:
+        """Check what is still pending (never routed: counted by verdict), publish STATS."""
+        self.take_broadcasts()
+        for slot in self.pending.values():
+            self._decode_broadcasts(slot, np.zeros(self.n, dtype=bool))
+        self.pending.clear()
         self.stats_pub.put(P.encode_json(P.Kind.STATS, self.next_tick or 0, self.stats()))
 
 

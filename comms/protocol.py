@@ -31,6 +31,10 @@ STATS_WAIT_S = 5.0
 """How long after END the recorder waits for the STATS of every node alive at END (docs/protocol.md
 §8); a world that is the run's router stays up that long (and a second more) for it."""
 
+FINAL_INBOX_WAIT_S = 1.0
+"""How long after END a lockstep robot process waits for the INBOX of the run's last tick, which a
+separate broker may send after END, before it publishes its STATS (docs/protocol.md §8)."""
+
 
 class Kind(IntEnum):
     SENSE = 1
@@ -466,9 +470,9 @@ class Inbox:
 
     @staticmethod
     def decode(payload: bytes) -> "Inbox":
+        """The INBOX, the length checked. A row's fitness and genes are not: a robot refuses a
+        row with a non-finite one, or of another G, on its own (§12.6), and uses the others."""
         tick, receiver, rows = Inbox._rows(payload)
-        if not (np.isfinite(rows["fitness"]).all() and np.isfinite(rows["genome"]).all()):
-            raise MalformedMessage("INBOX: non-finite fitness or genome")
         return Inbox(tick, receiver, rows["sender"].astype(np.int64),
                      rows["generation"].astype(np.int64), rows["fitness"].copy(),
                      rows["genome"].copy())
@@ -659,7 +663,7 @@ def _count(v: Any) -> bool:
 
 
 STATS_COUNTS = ("malformed", "foreign", "rejected", "dropped_ticks", "broadcasts", "deliveries",
-                "lost", "missing_broadcasts")
+                "lost", "missing_broadcasts", "intruders")
 """The counters a STATS body may hold, each a non-negative integer; `sent` and `received` are
 tables of such counts by key topic."""
 

@@ -6,11 +6,17 @@ import re
 import signal
 import socket
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
 from comms.runconfig import SECTION_NAMES, ConfigError, RunConfig, load_toml
+
+REFUSED_RETRY_S = 2.0
+"""How long a client retries a router that is up but refuses the session: a restarted node
+takes its credential's session id (comms/access.session_id), which the router refuses until it
+has seen the previous session's connection close (measured: up to 25 ms after a SIGKILL)."""
 
 
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
@@ -104,14 +110,19 @@ def join(parser: argparse.ArgumentParser, args: argparse.Namespace, listen: list
             where = f"; --zenoh-config {args.zenoh_config} names no connect endpoint" if base else ""
             fail(2, f"--connect: required{alt}: the run's zenoh router, e.g. tcp/127.0.0.1:7447"
                     f"{where}")
-    try:
-        session = open_session("router" if listen else "client", args.connect, listen,
-                               config_file=args.zenoh_config, bounded_output=bounded_output,
-                               **security)
-    except zenoh.ZError as e:
-        if listen:
-            fail(1, f"cannot listen on {', '.join(endpoints)}: {_zenoh_text(e)}")
-        fail(1, _not_joined(endpoints, args.credentials))
+    retry_until = time.monotonic() + REFUSED_RETRY_S
+    while True:
+        try:
+            session = open_session("router" if listen else "client", args.connect, listen,
+                                   config_file=args.zenoh_config, bounded_output=bounded_output,
+                                   **security)
+            break
+        except zenoh.ZError as e:
+            if listen:
+                fail(1, f"cannot listen on {', '.join(endpoints)}: {_zenoh_text(e)}")
+            if time.monotonic() > retry_until or not any(_listening(e) for e in endpoints):
+                fail(1, _not_joined(endpoints, args.credentials))
+            time.sleep(0.05)
     return config, keys, session
 
 
@@ -156,7 +167,8 @@ def _not_joined(endpoints: list[str], credentials: Path | None) -> str:
     probed = [_listening(e) for e in endpoints]
     up = [e for e, ok in zip(endpoints, probed, strict=True) if ok]
     if up:
-        why = f"it did not accept the credential in {credentials} (--credentials)" if credentials \
+        why = f"it did not accept the credential in {credentials} (--credentials), or another " \
+              "live session holds it (one session per credential)" if credentials \
             else "it asks for a credential (--credentials) or its transport settings differ"
         return f"the zenoh router at {', '.join(up)} refused the session: {why}"
     if all(ok is False for ok in probed):
@@ -179,9 +191,8 @@ def _security(path: Path | None, keys: Any, run: RunConfig, router: bool) -> dic
             raise ValueError(f"{path}: a client's file holds one user:password line, not "
                              f"{len(credentials)}")
         return {"credential": credentials[0]}
-    users = [c.user for c in credentials]
     return {"users": path.resolve(), "access_control": access.access_control(
-        keys, users, run.robots, broker_in_world=run.broker_in == "world", record=run.record)}
+        keys, credentials, run.robots, broker_in_world=run.broker_in == "world", record=run.record)}
 
 
 def exit_on_sigterm() -> None:

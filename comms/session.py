@@ -19,7 +19,7 @@ from typing import Any
 import zenoh
 
 from comms import auth
-from comms.access import Credential
+from comms.access import Credential, session_id
 
 BLOCK = zenoh.CongestionControl.BLOCK
 
@@ -50,10 +50,12 @@ def config(mode: str = "client", connect: list[str] | tuple = (), listen: list[s
            users: Path | None = None, access_control: dict | None = None) -> zenoh.Config:
     """A zenoh Config; without config_file: multicast and gossip scouting off, 16 KiB batches,
     16 of them queued. credential: the user/password this session logs in with; users (a
-    router): the credential file of everyone allowed in, access_control: what each may do."""
+    router): the credential file of everyone allowed in, access_control: what each may do. A
+    credential also sets the session's id (access.session_id: one live session per credential)."""
     conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     if credential is not None:
+        conf.insert_json5("id", json.dumps(session_id(credential)))
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(credential.user))
         conf.insert_json5("transport/auth/usrpwd/password", json.dumps(credential.password))
     if users is not None:

@@ -15,6 +15,7 @@ import zenoh
 
 from comms import auth, random_streams, runfile
 from comms import protocol as P
+from comms.account import Account
 from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, publisher, router_lost
 from robot.config import SMALL_PROCESS, RobotConfig
@@ -54,9 +55,10 @@ class RobotNode:
         self.local = {r: i for i, r in enumerate(ids)}
         self.senses: dict[int, list[P.Sense | None]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
-        self.malformed = self.foreign = 0
-        self.sent = {"act": 0, "broadcast": 0, "telemetry": 0}
-        self.received = {"sense": 0, "inbox": 0}
+        self.account = Account(received=("sense", "inbox"), sent=("act", "broadcast", "telemetry"))
+        self.sent, self.received = self.account.sent, self.account.received
+        self.steps = run.steps
+        self._listened_last: list[int] = []  # the robots listening at tick steps - 1
         self.ended = self.world_gone = False
         self.last_tick = -1
         self.dropped_ticks = 0
@@ -88,7 +90,7 @@ class RobotNode:
                 self.world_gone = True
                 self.mailbox.lock.notify_all()
         except P.MalformedMessage:
-            self.malformed += 1
+            self.account.malformed += 1
 
     def _on_sense(self, i: int, payload: bytes) -> None:
         """Decoded at once (protocol.Sense.decoder: no numpy, this is the hot path of a
@@ -97,10 +99,10 @@ class RobotNode:
         try:
             m = self._decode_sense(payload)
         except P.MalformedMessage:
-            self.malformed += 1
+            self.account.malformed += 1
             return
         if m.robot != self.ids[i]:
-            self.foreign += 1
+            self.account.foreign += 1
             return
         tick = m.tick
         if tick <= self.last_tick:
@@ -121,10 +123,10 @@ class RobotNode:
         try:
             m = P.Inbox.decode(payload)
         except P.MalformedMessage:
-            self.malformed += 1
+            self.account.malformed += 1
             return
         if m.receiver != self.ids[i]:
-            self.foreign += 1
+            self.account.foreign += 1
             return
         if self.lockstep:
             if m.tick >= self.last_tick:
@@ -162,6 +164,7 @@ class RobotNode:
             for old in [k for k in self.senses if k <= t]:
                 del self.senses[old]
                 del self._missing[old]
+            self.dropped_ticks += sum(1 for k in complete if k < t)  # realtime: older ones
             complete[:] = [k for k in complete if k > t]
             self._step(t, senses)
 
@@ -204,6 +207,8 @@ class RobotNode:
             action = actions[i]
             auth.put(self.act_pubs[i], P.encode_act(t, r, flags, action[0], action[1]), key)
         self.sent["act"] += len(self.ids)
+        if t == self.steps - 1:
+            self._listened_last = [r for i, r in enumerate(self.ids) if not evaluating[i]]
 
     def _genome_bytes(self, i: int, generation: int) -> bytes:
         """Robot i's genome as BROADCAST carries it, encoded once per generation."""
@@ -213,11 +218,19 @@ class RobotNode:
         return cached[1]
 
     def stats(self) -> dict:
-        return {"role": "robots", "ids": [self.ids[0], self.ids[-1]], "robots": len(self.ids),
-                "last_tick": self.last_tick, "rejected": self.batch.rejected,
-                "dropped_ticks": self.dropped_ticks,
-                "malformed": self.malformed, "foreign": self.foreign,
-                "sent": self.sent, "received": self.received}
+        stats = {"role": "robots", "ids": [self.ids[0], self.ids[-1]], "robots": len(self.ids),
+                 "last_tick": self.last_tick, "dropped_ticks": self.dropped_ticks,
+                 **self.account.stats()}
+        stats["rejected"] += self.batch.rejected  # the INBOX rows its robots refused (§12.6)
+        return stats
+
+    def final_inboxes_in(self) -> bool:
+        """Lockstep: INBOX(steps - 1) has come for each hosted robot that listened at its step
+        steps - 1 (it may come after END, from a separate broker)."""
+        if not self.lockstep or self.last_tick != self.steps - 1:
+            return True
+        got = self.inboxes.get(self.steps - 1, _NO_INBOX)
+        return all(r in got for r in self._listened_last)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -239,19 +252,29 @@ def main(argv: list[str] | None = None) -> int:
     config, keys, session = runfile.join(p, args, bounded_output=len(ids) <= SMALL_PROCESS,
                                          check=check)
     try:
-        mailbox = Mailbox(direct=True)
-        with mailbox.lock:
-            node = RobotNode(session, keys, config["run"], config["robot"], mailbox, ids,
-                             args.incarnation, auth.MacKeys.load(args.secret_file),
-                             config["world"])
-            mailbox.start(lambda item: node.handle(*item))
-            while not (node.ended or node.world_gone):
-                if not mailbox.lock.wait(0.5) and router_lost(session):
-                    node.world_gone = True
-            if node.ended:
-                node.stats_pub.put(P.encode_json(P.Kind.STATS, max(0, node.last_tick),
-                                                 node.stats()))
+        host(session, keys, config, ids, args.incarnation, auth.MacKeys.load(args.secret_file))
         time.sleep(0.05)
         return 0
     finally:
         session.close()
+
+
+def host(session: zenoh.Session, keys: P.KeyExprs, config: dict, ids: list[int],
+         incarnation: int = 0, signing: auth.MacKeys | None = None) -> RobotNode:
+    """Host robots `ids` on an open session until END (then publish STATS) or until the world
+    is gone; the node, for its counters."""
+    mailbox = Mailbox(direct=True)
+    with mailbox.lock:
+        node = RobotNode(session, keys, config["run"], config["robot"], mailbox, ids,
+                         incarnation, signing, config["world"])
+        mailbox.start(lambda item: node.handle(*item))
+        while not (node.ended or node.world_gone):
+            if not mailbox.lock.wait(0.5) and router_lost(session):
+                node.world_gone = True
+        until = time.monotonic() + P.FINAL_INBOX_WAIT_S
+        while node.ended and not node.final_inboxes_in() and time.monotonic() < until:
+            mailbox.lock.wait(0.05)
+        if node.ended:
+            node.stats_pub.put(P.encode_json(P.Kind.STATS, max(0, node.last_tick),
+                                             node.stats()))
+    return node

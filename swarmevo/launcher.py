@@ -261,7 +261,7 @@ def _launcher_security(launch: Launch) -> dict[str, Any]:
     if run.router_in == "world":
         return {"credential": launch.credentials["launcher"]}
     return {"users": launch.users_file, "access_control": access.access_control(
-        P.KeyExprs(launch.run_id), launch.credentials, run.robots,
+        P.KeyExprs(launch.run_id), launch.credentials.values(), run.robots,
         broker_in_world=run.broker_in == "world", record=run.record)}
 
 

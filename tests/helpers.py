@@ -1,5 +1,6 @@
 """What the end-to-end tests share: condition waits and looking at real processes."""
 
+import json
 import os
 import signal
 import socket
@@ -7,9 +8,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import zenoh
+
 from comms import access
 from comms import protocol as P
 from comms.generation import GenerationRecord
+from comms.session import config as session_config
 
 
 def wait_for(condition: Callable[[], object], timeout: float, what: str) -> object:
@@ -25,7 +29,7 @@ def wait_for(condition: Callable[[], object], timeout: float, what: str) -> obje
 
 def cmdline(pid: int) -> list[str]:
     try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().removesuffix("\0").split("\0")
     except OSError:
         return []
 
@@ -47,16 +51,53 @@ def listening(endpoint: str) -> bool:
         return False
 
 
-def robot_credential(out: Path, ids: str) -> access.Credential:
-    """The credential of the robot process --ids `ids` of the run writing `out`, from its
-    command line (a test playing a robot process that went rogue)."""
-    def path() -> str | None:
+def node_process(out: Path, module: str, ids: str | None = None) -> tuple[int, list[str]]:
+    """(pid, command line) of the running node `python -m module` (the robot process --ids
+    `ids`) of the run writing `out`."""
+    def found() -> tuple[int, list[str]] | None:
         for pid in processes_mentioning(str(out)):
             args = cmdline(pid)
-            if "--ids" in args and args[args.index("--ids") + 1] == ids:
-                return args[args.index("--credentials") + 1]
+            if args[1:3] == ["-m", module] and (ids is None or (
+                    "--ids" in args and args[args.index("--ids") + 1] == ids)):
+                return pid, args
         return None
-    return access.read_credentials(Path(wait_for(path, 60, f"robots {ids}")))[0]
+    return wait_for(found, 60, f"{module} {ids or ''}")
+
+
+def connected(pid: int, endpoint: str) -> bool:
+    """Whether process `pid` holds an established TCP connection to tcp/HOST:PORT (it has joined
+    the router there)."""
+    port = int(endpoint.rsplit(":", 1)[1])
+    try:
+        inodes = {os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd")}
+    except OSError:
+        return False
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] == "01" and int(f[2].rsplit(":", 1)[1], 16) == port and \
+                    f"socket:[{f[9]}]" in inodes:
+                return True
+    return False
+
+
+def node_credential(out: Path, module: str, ids: str | None = None) -> access.Credential:
+    """The credential of a running node of the run writing `out`, from its command line (a
+    test playing a node that went rogue)."""
+    _, args = node_process(out, module, ids)
+    return access.read_credentials(Path(args[args.index("--credentials") + 1]))[0]
+
+
+def twin(endpoint: str, credential: access.Credential, zid: str) -> zenoh.Session:
+    """A session that logs in with `credential` under the session id `zid` (not its own)."""
+    conf = session_config("client", [endpoint], credential=credential)
+    conf.insert_json5("id", json.dumps(zid))
+    return zenoh.open(conf)
+
+
+def robot_credential(out: Path, ids: str) -> access.Credential:
+    """The credential of the robot process --ids `ids` of the run writing `out`."""
+    return node_credential(out, "robot", ids)
 
 
 def kill_one(text: str, part: str, sig: int = signal.SIGKILL) -> int:

@@ -12,7 +12,7 @@ import zenoh
 from comms import access
 from comms import protocol as P
 from comms.session import free_port, open_session, publisher
-from tests.helpers import wait_for
+from tests.helpers import twin, wait_for
 
 N = 6
 
@@ -26,7 +26,7 @@ def run(tmp_path: Path):
     dictionary = access.write_credentials(tmp_path / "users.txt", creds.values())
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     world = open_session("router", listen=[endpoint], users=dictionary,
-                         access_control=access.access_control(keys, users, N))
+                         access_control=access.access_control(keys, creds.values(), N))
     yield endpoint, keys, world, creds
     world.close()
 
@@ -74,6 +74,63 @@ def test_a_robot_can_speak_and_hear_only_on_its_own_keys(run):
         robot3.close()
         for s in subs:
             s.undeclare()
+
+
+def test_one_live_session_per_credential(run):
+    """A second session with robot 3's credential is refused while robot 3 is up if it takes
+    robot 3's session id; under another id it gets in, but the router lets none of its puts,
+    subscriptions or tokens through, and `unpinned` names it. Once robot 3 has gone, its
+    credential logs in again (a restart)."""
+    endpoint, keys, world, creds = run
+    credential = creds["robots-3-3"]
+    heard: list[tuple[str, bytes]] = []
+    subs = [world.declare_subscriber(keys.act(3), lambda s: heard.append(
+                (str(s.key_expr), s.payload.to_bytes()))),
+            world.liveliness().declare_subscriber(keys.alive("robot", "*"), lambda s: heard.append(
+                (str(s.key_expr), b"token")), history=True)]
+    robot3 = open_session("client", [endpoint], credential=credential)
+    pinned = {access.session_id(c) for c in creds.values()}
+    assert str(robot3.info.zid()) == access.session_id(credential)
+    assert access.unpinned(world, pinned) == set()
+    other = None
+    try:
+        with pytest.raises(zenoh.ZError):
+            open_session("client", [endpoint], credential=credential).close()
+        other = twin(endpoint, credential, "2" * 32)
+        assert access.unpinned(world, pinned) == {"2" * 32}
+        got: list[str] = []
+        other.declare_subscriber(keys.sense(3), lambda s: got.append(str(s.key_expr)))
+        token = other.liveliness().declare_token(keys.alive("robot", 3))
+        forged, own = publisher(other, keys.act(3)), publisher(robot3, keys.act(3))
+        sense = publisher(world, keys.sense(3))
+        robot3.declare_subscriber(keys.sense(3), lambda s: got.append("robot3"))
+        wait_for(lambda: own.put(b"robot") or (keys.act(3), b"robot") in heard, 10,
+                 "robot 3's ACT")
+        wait_for(lambda: sense.put(b"world") or "robot3" in got, 10, "robot 3's SENSE")
+        for _ in range(3):
+            forged.put(b"twin")
+        del token
+        other.close()  # the router handles its close after all it sent on that link
+        other = None
+        wait_for(lambda: not access.unpinned(world, pinned), 10, "the twin's session to close")
+        assert (keys.act(3), b"twin") not in heard
+        assert (keys.alive("robot", 3), b"token") not in heard
+        assert keys.sense(3) not in got
+    finally:
+        robot3.close()
+        if other is not None:
+            other.close()
+        for s in subs:
+            s.undeclare()
+    again = wait_for(lambda: _try_open(endpoint, credential), 5, "robot 3's credential again")
+    again.close()
+
+
+def _try_open(endpoint: str, credential: access.Credential) -> zenoh.Session | None:
+    try:
+        return open_session("client", [endpoint], credential=credential)
+    except zenoh.ZError:
+        return None
 
 
 def test_a_robot_cannot_pose_as_the_world_nor_hear_the_run(run):
@@ -124,11 +181,23 @@ def test_a_robot_cannot_pose_as_the_world_nor_hear_the_run(run):
             s.undeclare()
 
 
+def test_a_credential_has_one_session_id_as_documented():
+    text = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    example = re.search(r"`robots-3-3:0123` → `([0-9a-f]+)`", text)
+    assert example and access.session_id(access.Credential("robots-3-3", "0123")) == example[1]
+    ids = {access.session_id(access.new_credential("robots-0-0")) for _ in range(50)}
+    assert len(ids) == 50 and all(re.fullmatch(r"1[0-9a-f]{31}", i) for i in ids)
+    subjects = access.access_control(P.KeyExprs("x"), [access.Credential("recorder", "pw")],
+                                     2)["subjects"]
+    assert subjects == [{"id": "u0", "usernames": ["recorder"],
+                         "zids": [access.session_id(access.Credential("recorder", "pw"))]}]
+
+
 def test_usernames_outside_the_run_are_named():
     keys = P.KeyExprs("acl")
     for user in ("robots-2-9", "robots-3-1", "admin", "robots-x-1"):
         with pytest.raises(ValueError, match="no role of this run"):
-            access.access_control(keys, [user], 6)
+            access.access_control(keys, [access.Credential(user, "pw")], 6)
 
 
 def test_credential_files_are_owner_only_and_read_back(tmp_path):

@@ -94,11 +94,11 @@ def test_a_credential_that_is_bad_or_refused_exits_naming_it(tmp_path):
     conf = tmp_path / "config.toml"
     conf.write_text(config_from_dict({"run": {"robots": 2}}).to_toml())
     keys = P.KeyExprs("x")
-    users = access.write_credentials(tmp_path / "users.txt",
-                                     [access.new_credential("robots-0-1")])
+    robots = access.new_credential("robots-0-1")
+    users = access.write_credentials(tmp_path / "users.txt", [robots])
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = open_session("router", listen=[endpoint], users=users,
-                          access_control=access.access_control(keys, ["robots-0-1"], 2))
+                          access_control=access.access_control(keys, [robots], 2))
     try:
         def robot(credentials: Path) -> subprocess.CompletedProcess:
             return subprocess.run([sys.executable, "-m", "robot", "--config", str(conf),
@@ -114,7 +114,8 @@ def test_a_credential_that_is_bad_or_refused_exits_naming_it(tmp_path):
         r = robot(wrong)
         assert (r.returncode, r.stderr) == (  # refused, not unreachable: the port answers
             1, f"python -m robot: the zenoh router at {endpoint} refused the session: it did not "
-               f"accept the credential in {wrong} (--credentials)\n")
+               f"accept the credential in {wrong} (--credentials), or another live session holds "
+                   "it (one session per credential)\n")
     finally:
         router.close()
     (tmp_path / "strangers.txt").write_text("admin:secret\n")

@@ -9,6 +9,7 @@ garbage as malformed or foreign.
 
 import json
 import math
+import shlex
 import struct
 import subprocess
 import sys
@@ -18,18 +19,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from analysis.rundir import GENERATION_COLUMNS
-from comms import access
+from comms import access, runfile
 from comms import protocol as P
 from comms.session import BLOCK, open_session
 from comms.tasks import FORAGING
+from robot import node as robot_node
 from swarmevo.config import config_from_dict
 from tests.helpers import (
     cmdline,
     listening,
     processes_mentioning,
-    robot_credential,
     telemetry,
     wait_for,
 )
@@ -144,15 +146,25 @@ class Garbage:
             yield f"{keys.root}/stats/{name}", self.json_like(P.Kind.STATS, t)
 
 
-def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable[[], bool],
-          min_messages: int, credential: access.Credential | None = None) -> int:
+def external_credential(out: Path) -> access.Credential:
+    """The credential of the external robot process the run at `out` waits for."""
+    listed = out / "logs" / "external.txt"
+    wait_for(lambda: listed.exists(), 60, "logs/external.txt")
+    args = shlex.split(listed.read_text().splitlines()[0])
+    return access.read_credentials(Path(args[args.index("--credentials") + 1]))[0]
+
+
+def flood(session: zenoh.Session, run_id: str, genes: int, n_sensors: int,
+          done: Callable[[], bool], min_messages: int, as_robot: bool,
+          own: dict[str, int] | None = None) -> int:
     """Publish garbage from the run's first tick (every node is up then) until `done()` and at
     least `min_messages` are out; paced by the run's own progress (a round per report seen:
-    world/progress, or with a robot's credential every 25th SENSE of its robot). Returns the
-    number published."""
+    world/progress, or as_robot, the session of robots 0-2, every 25th SENSE of robot 0).
+    Returns the number published; `own` counts those put on robots 0-2's SENSE and INBOX keys by
+    topic (as_robot: they reach robots 0-2's own subscribers in this session, not the router)."""
     keys = P.KeyExprs(run_id)
-    session = open_session("client", [endpoint],
-                           **({"credential": credential} if credential else {}))
+    mine = {k for i in range(3) for k in (keys.sense(i), keys.inbox(i))}
+    credential = as_robot
     tick = [0]
     advanced = threading.Event()
 
@@ -168,7 +180,8 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
     garbage = Garbage(ROBOTS, genes, n_sensors, np.random.default_rng(1234))
     sent = 0
     try:
-        session.declare_subscriber(keys.sense(0) if credential else keys.progress, on_progress)
+        subscriber = session.declare_subscriber(keys.sense(0) if credential else keys.progress,
+                                                on_progress)
         while not (advanced.wait(0.1) or done()):
             pass
         while not done():
@@ -176,20 +189,24 @@ def flood(endpoint: str, run_id: str, genes: int, n_sensors: int, done: Callable
                 for key, payload in garbage.messages(keys, tick[0]):
                     session.put(key, payload, congestion_control=BLOCK)
                     sent += 1
+                    if own is not None and key in mine:
+                        topic = key.rsplit("/", 1)[1]
+                        own[topic] = own.get(topic, 0) + 1
             session.delete(keys.broadcast(int(garbage.rng.integers(ROBOTS))))
             if sent >= min_messages:
                 advanced.clear()
                 advanced.wait(1.0)  # enough sent: from now on one burst per progress report
     finally:
-        session.close()
+        subscriber.undeclare()
     return sent
 
 
 @pytest.mark.parametrize("security", ["open", "robot-credential"])
 def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path, security: str) -> None:
     """open: no login, no access control, no tags: the garbage reaches every node's decoders.
-    robot-credential: the default security, the flood from a session holding robots 0-2's
-    credential: the router lets through only what lands on those robots' own keys."""
+    robot-credential: the default security, the flood from robots 0-2's own process (external
+    robots, hosted by this test on the session that floods: one session per credential): the
+    router lets through only what lands on those robots' own keys."""
     open_run = security == "open"
     cfg = config_from_dict({
         "run": {"robots": ROBOTS, "steps": STEPS, "seed": 5, "robots_per_process": PER_PROCESS,
@@ -203,17 +220,32 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path, security: 
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "swarmevo", "run", "--mode", "distributed", "--config", str(conf),
-         "--out", str(out), "--quiet"],
+         "--out", str(out), "--quiet", *([] if open_run else ["--external-robots", "0-2"])],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         found: list[tuple[str, str]] = []
         wait_for(lambda: bool(found.append(run_endpoint(out)) or found[-1]), 60, "the router")
         endpoint, run_id = found[-1]
         wait_for(lambda: listening(endpoint), 60, "the router to listen")
-        credential = None if open_run else robot_credential(out, "0-2")
-        sent = flood(endpoint, run_id, FORAGING.genome_size, FORAGING.n_sensors,
-                     lambda: proc.poll() is not None, min_messages=3000, credential=credential)
-        _, stderr = proc.communicate(timeout=120)
+        own: dict[str, int] = {}
+        session = open_session("client", [endpoint], **({} if open_run else {
+            "credential": external_credential(out)}))
+        try:
+            hosted = None
+            if not open_run:  # this session is robots 0-2's process: it hosts them and floods
+                hosted = threading.Thread(target=robot_node.host, args=(
+                    session, P.KeyExprs(run_id), runfile.load(out / "config.toml"), [0, 1, 2]),
+                    daemon=True)
+                hosted.start()
+            sent = flood(session, run_id, FORAGING.genome_size, FORAGING.n_sensors,
+                         lambda: proc.poll() is not None or not (
+                             hosted is None or hosted.is_alive()), min_messages=3000,
+                         as_robot=not open_run, own=own)
+            _, stderr = proc.communicate(timeout=120)
+            if hosted is not None:
+                hosted.join(timeout=30)
+        finally:
+            session.close()
     finally:
         proc.kill()
     assert proc.returncode == 0, stderr
@@ -229,8 +261,9 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path, security: 
             assert m[k]["received"] > m[k]["sent"] + 100, k
     else:  # only robots 0-2's ACT, BROADCAST, TELEMETRY and STATS got through the router
         assert summary["malformed"] > 300 and summary["foreign"] == 0
-        assert m["sense"]["received"] == m["sense"]["sent"]
-        assert m["inbox"]["received"] == m["inbox"]["sent"]
+        assert m["sense"]["received"] == m["sense"]["sent"] + own["sense"]
+        # the robots' and the recorder's (a recorded run), and what this session put on its own
+        assert m["inbox"]["received"] == 2 * m["inbox"]["sent"] + own["inbox"]
         assert m["state"]["received"] == 2 * m["state"]["sent"]
         assert m["act"]["received"] > m["act"]["sent"] + 100
     assert summary["generations_complete"] >= 5

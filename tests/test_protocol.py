@@ -345,9 +345,6 @@ def float_fields(rng: np.random.Generator) -> list[tuple[str, bytes, int, int, o
         ("sense", sample_sense(rng).encode(), 24, S_FORAGING + 2, P.Sense.decoder(S_FORAGING)),
         ("act", sample_act().encode(), 16, 2, P.Act.decode),
         ("broadcast", sample_broadcast(rng).encode(), 16, 1 + g, P.Broadcast.decode),
-        ("inbox", sample_inbox(rng, 2).encode(), 24, 1 + g, P.Inbox.decode),
-        ("inbox-second-row", sample_inbox(rng, 2).encode(), 24 + 16 + 8 * g, 1 + g,
-         P.Inbox.decode),
         ("telemetry-fitness", sample_telemetry().encode(), 24, 1, P.Telemetry.decode),
         ("telemetry-descriptors", sample_telemetry().encode(), 48, 7, P.Telemetry.decode),
         ("telemetry-pool-first", sample_telemetry().encode(), 112 + 8, 1, P.Telemetry.decode),
@@ -367,6 +364,16 @@ def test_a_non_finite_float_is_malformed(rng, bad):
             with pytest.raises(P.MalformedMessage):
                 decode(bytes(b))
                 pytest.fail(f"{name}: float {k} = {bad} decoded")
+
+
+def test_an_inbox_row_with_a_non_finite_float_decodes_for_the_robot_to_refuse(rng):
+    """INBOX rows are the robot's to refuse, one by one (§12.6: counted in `rejected`), so the
+    decoder passes them on; only the length and header are its to check."""
+    g = G_FORAGING
+    payload = bytearray(sample_inbox(rng, 2).encode())
+    struct.pack_into("<d", payload, 24 + 16 + 8 * g + 8, math.nan)  # the second row's gene 0
+    m = P.Inbox.decode(bytes(payload))
+    assert np.isfinite(m.genomes[0]).all() and math.isnan(m.genomes[1][0])
 
 
 def reference_broadcast_ok(payload: bytes, genes: int) -> bool:

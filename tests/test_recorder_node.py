@@ -56,7 +56,7 @@ def test_lost_pairs_reach_the_drawing_and_bad_ones_are_counted(tmp_path: Path) -
     assert observer.calls == [("deliveries", 9, [], [], [0, 2], [1, 3])]
     rec.handle("lost", keys.lost, P.Lost(9, np.array([N]), np.array([0])).encode(), None)  # no robot N
     rec.handle("lost", keys.lost, P.Lost(9, np.array([0]), np.array([1])).encode()[:-1], None)
-    assert (rec.foreign, rec.malformed, rec.received["lost"]) == (1, 1, 3)
+    assert (rec.account.foreign, rec.account.malformed, rec.received["lost"]) == (1, 1, 3)
     assert len(observer.calls) == 1
     rec.close()
 
@@ -88,7 +88,7 @@ def test_a_telemetry_its_flags_did_not_announce_is_kept_and_a_state_with_nan_is_
     broken = bytearray(state(3))
     broken[-8:] = np.array([np.nan]).tobytes()  # the last robot's angle
     recorder.handle("state", keys.state, bytes(broken), None)
-    assert recorder.malformed == 1 and recorder.written_through == -1
+    assert recorder.account.malformed == 1 and recorder.written_through == -1
     for t in range(1, 6):
         recorder.handle("state", keys.state, state(t), None)  # nobody announced: ticks 0..4 close
     assert recorder.written_through == 4
@@ -98,4 +98,4 @@ def test_a_telemetry_its_flags_did_not_announce_is_kept_and_a_state_with_nan_is_
     recorder.close()
     lines = (tmp_path / "generations.csv").read_text().splitlines()
     assert [ln.split(",")[:4] for ln in lines[1:]] == [["2", "0", "0", "3"], ["2", "1", "0", "5"]]
-    assert recorder.malformed == 1
+    assert recorder.account.malformed == 1

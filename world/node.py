@@ -15,8 +15,9 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from comms import auth, random_streams, runfile, tasks
+from comms import access, auth, random_streams, runfile, tasks
 from comms import protocol as P
+from comms.account import Account
 from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, publisher
 from world.config import WorldConfig
@@ -55,9 +56,10 @@ class WorldNode:
         self.rejoined: dict[int, int] = {}
         self.refused: dict[int, int] = {}
         self.tick = 0
-        self.late = self.stale = self.malformed = self.foreign = 0
-        self.sent: dict[str, int] = {"sense": 0, "state": 0}
-        self.received: dict[str, int] = {"act": 0}
+        self.late = self.stale = 0
+        self.intruders = 0  # sessions with a run credential under another id (access.SessionWatch)
+        self.account = Account(received=("act",), sent=("sense", "state"))
+        self.sent, self.received = self.account.sent, self.account.received
         self.lock = mailbox.lock
         self._pending = 0
         self._sensed = np.zeros(self.n, dtype=bool)
@@ -104,12 +106,15 @@ class WorldNode:
         try:
             act = self._decode_act(payload)
         except P.MalformedMessage:
-            self.malformed += 1
+            self.account.malformed += 1
             return
         if act.robot != rid:
-            self.foreign += 1
+            self.account.foreign += 1
             return
         tick = act.tick
+        if tick > self.tick:
+            self.account.rejected += 1
+            return
         if tick <= self._act_tick[rid] or (self._lockstep and tick != self.tick):
             return
         if tick == self.tick and self._expected[rid]:
@@ -122,27 +127,28 @@ class WorldNode:
 
     def _on_forged(self) -> None:
         self.received["act"] += 1
-        self.foreign += 1
+        self.account.foreign += 1
 
     def _on_robot_alive(self, key: str, alive: bool) -> None:
         try:
             rid = int(key.rsplit("/", 1)[-1])
         except ValueError:
-            self.malformed += 1
+            rid = -1
+        if not 0 <= rid < self.n:  # a token of no robot of the run
+            self.account.foreign += 1
             return
-        if 0 <= rid < self.n:
-            if self.alive[rid] and not alive:
-                self.lost[rid] = self.tick
-            elif alive and not self.alive[rid] and rid in self.lost:
-                if not self.config.restart_robots:
-                    # Its records could not be told from its earlier life's (generations.csv
-                    # has no incarnation column): refused before it produces any.
-                    self.refused[rid] = self.tick
-                    return
-                self.rejoined[rid] = self.tick
-            self.alive[rid] = alive
-            self._recount()
-            self.lock.notify_all()
+        if self.alive[rid] and not alive:
+            self.lost[rid] = self.tick
+        elif alive and not self.alive[rid] and rid in self.lost:
+            if not self.config.restart_robots:
+                # Its records could not be told from its earlier life's (generations.csv
+                # has no incarnation column): refused before it produces any.
+                self.refused[rid] = self.tick
+                return
+            self.rejoined[rid] = self.tick
+        self.alive[rid] = alive
+        self._recount()
+        self.lock.notify_all()
 
     def _recount(self) -> None:
         expected = self.alive & self._sensed
@@ -277,8 +283,7 @@ class WorldNode:
                 self.wait(0.05)
 
     def finish(self, result: dict) -> None:
-        stats = {"role": "world", "malformed": self.malformed, "foreign": self.foreign,
-                 "sent": self.sent, "received": self.received, **result}
+        stats = {"role": "world", **self.account.stats(), "intruders": self.intruders, **result}
         self.stats_pub.put(P.encode_json(P.Kind.STATS, self.steps, stats))
         self.end_pub.put(P.encode_json(P.Kind.END, self.steps, result))
 
@@ -291,6 +296,8 @@ def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m world
                         help="act as the run's zenoh router, listening here (e.g. tcp/127.0.0.1:7447)")
     args = parser.parse_args(argv)
     config, keys, session = runfile.join(parser, args, args.listen)
+    watch = access.SessionWatch(session, access.read_credentials(args.credentials)) \
+        if args.listen and args.credentials else None
     try:
         mailbox = Mailbox(direct=True)
         with mailbox.lock:
@@ -300,6 +307,8 @@ def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m world
                              signing)
             mailbox.start(node.dispatch)
         result = node.run()
+        if watch is not None:
+            node.intruders = watch.stop()
         for g in guests:
             finish = getattr(g, "finish", None)
             if finish:

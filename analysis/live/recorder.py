@@ -28,6 +28,7 @@ from analysis.rundir import (
 )
 from comms import auth, runfile, tasks
 from comms import protocol as P
+from comms.account import Account
 from comms.generation import GenerationRecord
 from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, router_lost
@@ -64,8 +65,8 @@ class RecorderNode:
         self.robot_processes: set[str] = set()
         self.awaited: set[str] | None = None  # the nodes alive at END, whose STATS it waits for
         self.world_gone = False
-        self.malformed = self.foreign = 0
-        self.received = {"telemetry": 0, "state": 0}
+        self.account = Account(received=("telemetry", "state"))
+        self.received = self.account.received
         self.signing = signing
         self.drawn_later: P.State | None = None  # a recorded STATE, see _draw
         self.subs = [mailbox.subscribe(session, keys.telemetry("*"), "telemetry",
@@ -79,7 +80,7 @@ class RecorderNode:
         if observer is not None:
             self.subs.append(mailbox.subscribe(session, keys.inbox("*"), "inbox"))
             self.subs.append(mailbox.subscribe(session, keys.lost, "lost"))
-            self.received["lost"] = 0
+            self.received["inbox"] = self.received["lost"] = 0
 
     def _authentic(self, key: str, payload: bytes, tag: bytes | None) -> bool:
         """Runs in zenoh's thread: only reads the keys."""
@@ -93,8 +94,10 @@ class RecorderNode:
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:
         if tag == "rejected":  # a TELEMETRY not from its robot, or a STATE not from the world
             self.received["state" if key == self.keys.state else "telemetry"] += 1
-            self.foreign += 1
+            self.account.foreign += 1
             return
+        if tag in self.received:
+            self.received[tag] += 1
         try:
             if tag == "telemetry":
                 self._on_telemetry(key, P.Telemetry.decode(payload).record)
@@ -102,17 +105,16 @@ class RecorderNode:
                 self._on_state(payload)
             elif tag == "inbox":
                 tick, receiver, senders = P.Inbox.senders_of(payload)
-                if receiver != self.keys.robot_id(key) or receiver >= self.n \
+                if receiver != self._robot_of(key) or receiver >= self.n \
                         or (senders >= self.n).any():
-                    self.foreign += 1
+                    self.account.foreign += 1
                 elif self.observer is not None and senders.size:
                     self.observer.deliveries(tick, senders, np.full(senders.size, receiver),
                                              _NONE, _NONE)
             elif tag == "lost":
-                self.received["lost"] += 1
                 lost = P.Lost.decode(payload)
                 if (lost.senders >= self.n).any() or (lost.receivers >= self.n).any():
-                    self.foreign += 1
+                    self.account.foreign += 1
                 elif self.observer is not None:
                     self.observer.deliveries(lost.tick, _NONE, _NONE, lost.senders, lost.receivers)
             elif tag == "end":
@@ -131,12 +133,18 @@ class RecorderNode:
             elif tag == "alive-world" and not is_put(kind):
                 self.world_gone = True
         except P.MalformedMessage:
-            self.malformed += 1
+            self.account.malformed += 1
+
+    def _robot_of(self, key: str) -> int:
+        """The robot id a key names; -1 for a key of no robot (its payload is then foreign)."""
+        try:
+            return self.keys.robot_id(key)
+        except P.MalformedMessage:
+            return -1
 
     def _on_telemetry(self, key: str, t: GenerationRecord) -> None:
-        self.received["telemetry"] += 1
-        if t.robot != self.keys.robot_id(key) or t.robot >= self.n:
-            self.foreign += 1
+        if t.robot != self._robot_of(key) or t.robot >= self.n:
+            self.account.foreign += 1
             return
         if not self.lockstep:
             self._write([t])
@@ -150,9 +158,8 @@ class RecorderNode:
     def _on_state(self, payload: bytes) -> None:
         """Flags every tick (for completion); poses and food only on the ticks recorded."""
         tick, flags = P.State.decode_flags(payload)
-        self.received["state"] += 1
         if flags.size != self.n:
-            self.malformed += 1
+            self.account.malformed += 1
             return
         if self.observer is not None:
             if self.drawn_later is not None and tick > self.drawn_later.tick:
@@ -189,8 +196,8 @@ class RecorderNode:
         for r in records:  # a row out of its robot's sequence is garbage: never written
             try:
                 life = self.swarm.add(r.robot, r.generation, r.fitness, lives=self.incarnations)
-            except ValueError:
-                self.malformed += 1
+            except ValueError:  # out of its robot's sequence
+                self.account.rejected += 1
                 continue
             accepted.append(r)
             lives.append(life)
@@ -229,10 +236,9 @@ class RecorderNode:
 
         Checked only when every robot id is in a STATS or an awaited process's name, no robot was
         lost or refused and no node counted anything malformed or foreign (otherwise counts
-        legitimately differ). sense, telemetry: received == sent; state: the recorder and the
-        hosted broker each receive every one. Lockstep with no late robot: act == sent,
-        broadcast == sent (hosted broker), inbox: 0 <= sent - received <= N (the INBOX of the
-        last tick may come after END)."""
+        legitimately differ): received == sent times `receivers(kind)`, for sense, telemetry,
+        state (hosted broker) and, lockstep with no late robot, act, broadcast and inbox
+        (hosted broker)."""
         end = self.end or {}
         ids: set[int] = set()
         for name in self.stats.keys() | (self.awaited or set()):
@@ -240,8 +246,8 @@ class RecorderNode:
                 a, _, b = name.removeprefix("robots/").partition("-")
                 if a.isdigit() and b.isdigit():
                     ids.update(range(int(a), int(b) + 1))
-        counts = [self.malformed, self.foreign, *(int(v.get(k, 0)) for v in self.stats.values()
-                                                   for k in ("malformed", "foreign"))]
+        counts = [self.account.malformed, self.account.foreign,
+                  *(int(v.get(k, 0)) for v in self.stats.values() for k in ("malformed", "foreign"))]
         if self.end is None or not set(range(self.n)) <= ids or any(counts) \
                 or end.get("robots_lost") or end.get("robots_refused"):
             return [], {}
@@ -252,15 +258,15 @@ class RecorderNode:
         for kind in kinds:
             c = messages.get(kind, {"sent": 0, "received": 0})
             sent, received = c["sent"], c["received"]
-            if kind == "state":
-                ok = received == 2 * sent
-            elif kind == "inbox":
-                ok = 0 <= sent - received <= self.n
-            else:
-                ok = received == sent
+            ok = received == sent * self.receivers(kind)
             if not ok:
                 bad[kind] = {"sent": sent, "received": received}
         return kinds, bad
+
+    def receivers(self, kind: str) -> int:
+        """How many nodes receive each payload of a kind: its addressee, and the recorder too
+        for STATE (besides the broker) and, in a recorded run, INBOX."""
+        return 2 if kind == "state" or (kind == "inbox" and self.observer is not None) else 1
 
     def summary(self, wall_total: float) -> dict:
         end = self.end or {}
@@ -273,9 +279,9 @@ class RecorderNode:
                 for key, count in node.get(direction, {}).items():
                     entry = messages.setdefault(key, {"sent": 0, "received": 0})
                     entry[direction] += count
-        malformed = self.malformed + sum(int(n.get("malformed", 0)) for n in
+        malformed = self.account.malformed + sum(int(n.get("malformed", 0)) for n in
                                           [world, broker, *robots])
-        foreign = self.foreign + sum(int(n.get("foreign", 0)) for n in [world, broker, *robots])
+        foreign = self.account.foreign + sum(int(n.get("foreign", 0)) for n in [world, broker, *robots])
         missing = self.missing_stats()
         checked, unbalanced = self.unbalanced(messages)
         return {
@@ -286,9 +292,10 @@ class RecorderNode:
             "swarm_fitness": self.swarm.values(),
             "broadcasts": broker.get("broadcasts"), "deliveries": broker.get("deliveries"),
             "lost": broker.get("lost"), "missing_broadcasts": broker.get("missing_broadcasts"),
-            "rejected": sum(int(r.get("rejected", 0)) for r in robots),
+            "rejected": self.account.rejected + sum(int(n.get("rejected", 0))
+                                                    for n in [world, broker, *robots]),
             "late": end.get("late"), "stale": end.get("stale"),
-            "malformed": malformed, "foreign": foreign,
+            "malformed": malformed, "foreign": foreign, "intruders": world.get("intruders", 0),
             "robots_lost": end.get("robots_lost", {}),
             "robots_rejoined": end.get("robots_rejoined", {}),
             "robots_refused": end.get("robots_refused", {}),
