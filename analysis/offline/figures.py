@@ -2,13 +2,22 @@
 
 Each function draws one figure from plain data and writes it to `path`; none
 reads run directories, so the figures can be redrawn from any source.
+
+Every figure is drawn in one fixed style, whatever a matplotlibrc or an earlier caller set:
+matplotlib's own defaults plus STYLE (a font that ships with matplotlib, a fixed dpi), at a fixed
+size per figure, and written without the PNG's "Software" note (matplotlib's version). So the
+same data gives the same pixels on every machine with the same matplotlib, and nearly the same
+with another one: the shipped images in docs/img are compared with what `swarmevo images` draws
+today by their pixels (analysis/offline/pictures.py).
 """
 
 from __future__ import annotations
 
+import functools
 import textwrap
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import ParamSpec, TypeVar
 
 import matplotlib
 
@@ -17,6 +26,35 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 DPI = 110
+STYLE = {
+    "font.family": "DejaVu Sans",  # bundled with matplotlib: the same glyphs on every machine
+    "mathtext.fontset": "dejavusans",
+    "savefig.dpi": DPI,
+    "svg.hashsalt": "swarmevo",  # fixed ids, should a figure ever be written as SVG
+}
+"""rcParams every figure is drawn with, on top of matplotlib's defaults."""
+METADATA = {"Software": None}
+"""PNG text chunks: none naming the matplotlib version, so a redraw differs only where pixels do."""
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def styled(draw: Callable[P, R]) -> Callable[P, R]:
+    """`draw` run with matplotlib's defaults and STYLE, the caller's rcParams restored after."""
+    @functools.wraps(draw)
+    def in_style(*args: P.args, **kwargs: P.kwargs) -> R:
+        with matplotlib.rc_context():
+            matplotlib.rcdefaults()
+            matplotlib.rcParams.update(STYLE)
+            return draw(*args, **kwargs)
+    return in_style
+
+
+def _save(fig, path: Path) -> None:
+    """Write the figure (fixed dpi, no version note) and free it."""
+    fig.savefig(path, dpi=DPI, metadata=METADATA)
+    plt.close(fig)
 
 
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -33,8 +71,7 @@ def _finish(fig, ax, title: str, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def median_curve(runs: Sequence[np.ndarray]) -> Curve:
@@ -56,6 +93,7 @@ def median_curve(runs: Sequence[np.ndarray]) -> Curve:
     return np.arange(kept), median, q1, q3
 
 
+@styled
 def fitness_curves(series: Mapping[str, Sequence[np.ndarray]], path: Path, title: str) -> None:
     """Median F_s per generation per selection method, with its inter-quartile band."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -70,6 +108,7 @@ def fitness_curves(series: Mapping[str, Sequence[np.ndarray]], path: Path, title
     _finish(fig, ax, title, path)
 
 
+@styled
 def measure_boxes(
     values: Mapping[str, Mapping[str, Sequence[float]]],
     not_significant: Mapping[str, Sequence[tuple[str, str]]],
@@ -93,8 +132,7 @@ def measure_boxes(
         _brackets(ax, selections, data, not_significant.get(measure, ()))
     fig.suptitle(_wrap(title, 110))
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _brackets(ax, selections: list[str], data: list[np.ndarray], pairs) -> None:
@@ -113,6 +151,7 @@ def _brackets(ax, selections: list[str], data: list[np.ndarray], pairs) -> None:
     ax.set_ylim(top=top + (len(pairs) + 1) * step)
 
 
+@styled
 def measures_against(
     points: Mapping[str, Mapping[str, Mapping[object, Sequence[float]]]], path: Path, title: str,
     key: str,
@@ -142,10 +181,10 @@ def measures_against(
     axes[0][-1].legend(fontsize="small")
     fig.suptitle(_wrap(title, 110))
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(fig, path)
 
 
+@styled
 def pressure_by_size(
     sizes: Mapping[str, Sequence[int]], realised: Mapping[str, tuple[np.ndarray, np.ndarray]],
     promised: Mapping[str, np.ndarray], path: Path, title: str,
@@ -179,8 +218,7 @@ def pressure_by_size(
                  title_fontsize="x-small", loc="center right")
     fig.suptitle(_wrap(title, 110))
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -197,6 +235,7 @@ def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
     return np.where(n > 0, (total[high] - total[low]) / np.maximum(n, 1), np.nan)
 
 
+@styled
 def selection_curves(
     series: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray]], path: Path, title: str,
     window: int,
@@ -221,5 +260,4 @@ def selection_curves(
         ax.legend(fontsize="small")
     fig.suptitle(_wrap(f"{title} (faint: per generation; bold: moving mean over {window})", 110))
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(fig, path)
