@@ -1,13 +1,16 @@
 """The recording as a person sees it: a run served by ``swarmevo view --web``, opened in headless
 Chromium, screenshotted, and checked on its pixels.
 
-    python -m tests.browser_check --out shots/          # the small check run (as tests/test_browser.py)
-    python -m tests.browser_check --docs docs/img/      # the README's screenshot, of a default-sized run
+    python -m tests.browser_check --out shots/              # the small check run (as tests/test_browser.py)
+    python -m tests.browser_check --run RUN_DIR --out shots/  # a run recorded already, e.g. the README's
+                                                            # (`swarmevo images` makes docs/img/viewer.png so)
 
 Chromium is driven over the DevTools protocol on a pipe (``--remote-debugging-pipe``: JSON
 messages ending in a NUL byte on file descriptors 3 and 4), with the standard library only. Its
 WebGL is software-rendered (SwiftShader), so the viewer takes tens of seconds to draw: the
-screenshots are polled until the arena, the robots and the F_s plot are drawn (or a cap passes).
+screenshots are polled until the arena, the robots and the F_s plot are drawn and the picture has
+stopped changing (the whole recording is in: on a loaded machine the viewer can still be taking in
+the recording, at an earlier tick, when everything is drawn), or a cap passes.
 
 What is checked, on the arena found by its wall colour (the arena's bounding walls are its
 longest lines): its aspect ratio; the interior walls where a y-up drawing puts them (one hangs
@@ -29,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +43,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.live import rrd_writer as R  # noqa: E402
+from analysis.offline.pictures import differing  # noqa: E402
 from world.arena import INTERIOR_WALLS  # noqa: E402
 
 CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -48,6 +53,9 @@ SIZE = (1600, 900)
 RENDER_CAP_S = 240.0
 """Longest wait for the software-rendered viewer (it takes 35-45 s on an idle 2-core machine)."""
 POLL_S = 3.0
+SETTLED_SHARE = 0.0001
+"""Two screenshots POLL_S apart show the same picture when at most this share of pixels differs by more
+than 0.1 in a channel (analysis.offline.pictures.differing, no shift allowed)."""
 TOLERANCE = 40
 """Largest difference per channel between a pixel and a colour that counts as that colour."""
 
@@ -57,7 +65,6 @@ CHECK_RUN = {  # a small, dense swarm with loss: transfers (and losses) in every
     "robot": {"evaluation_ticks": 300, "evaluation_jitter": 50, "listening_ticks": 100},
     "comms": {"loss": 0.25},
 }
-DOCS_RUN = {"run": {"mode": "inline", "steps": 60_000, "seed": 1}, "comms": {"loss": 0.25}}
 
 
 def find_chromium() -> str | None:
@@ -256,23 +263,48 @@ class Served:
                 self.proc.wait(timeout=15)
 
 
+def settled(before: np.ndarray | None, now: np.ndarray) -> tuple[bool, str]:
+    """Whether a screenshot shows the same picture as the one POLL_S before it, and how much changed."""
+    if before is None or before.shape != now.shape:
+        return False, "no screenshot before this one"
+    share = float(differing(before / 255.0, now / 255.0, 0.1, 0).mean())
+    return share <= SETTLED_SHARE, f"{share:.3%} of pixels changed in {POLL_S:g} s"
+
+
 def look(chromium: str, url: str, arena_size: tuple[float, float], lost_expected: bool,
          cap_s: float = RENDER_CAP_S) -> tuple[bytes, Seen, float]:
-    """Open ``url`` and poll screenshots until every check passes twice in a row (the drawing has
-    settled) or ``cap_s`` passes; returns the last screenshot, what it shows, and the seconds taken."""
+    """Open ``url`` and poll screenshots until every check passes twice in a row, each screenshot the
+    same picture as the one before (the drawing has settled), or ``cap_s`` passes; returns the last
+    screenshot, what it shows, and the seconds taken."""
     browser = Chromium(chromium)
     try:
         start = time.monotonic()
         browser.open(url)
-        passed, png, seen = 0, b"", Seen()
+        passed, png, seen, before = 0, b"", Seen(), None
         while time.monotonic() - start < cap_s and passed < 2:
             time.sleep(POLL_S)
             png = browser.screenshot()
-            seen = inspect(pixels(png), arena_size, lost_expected)
+            now = pixels(png)
+            seen = inspect(now, arena_size, lost_expected)
+            seen.checks["drawing settled"] = settled(before, now)
+            before = now
             passed = passed + 1 if seen.ok else 0
         return png, seen, time.monotonic() - start
     finally:
         browser.close()
+
+
+def renderer(chromium: str) -> str:
+    """What drew the screenshot: Chromium's version and the rerun (web viewer) version."""
+    import rerun
+
+    try:
+        found = subprocess.run([chromium, "--version"], capture_output=True, text=True, timeout=60)
+        words = found.stdout.split()
+    except (OSError, subprocess.TimeoutExpired):
+        words = []
+    version = next((w for w in words if w[:1].isdigit()), "unknown")
+    return f"chromium {version}, rerun {rerun.__version__}"
 
 
 def record(doc: dict, out: Path) -> Path:
@@ -283,22 +315,27 @@ def record(doc: dict, out: Path) -> Path:
     return out
 
 
-def check(out: Path, doc: dict = CHECK_RUN, chromium: str | None = None,
-          name: str = "viewer.png") -> tuple[Seen, Path, float]:
-    """Record ``doc`` under ``out``, serve it, look at it; the screenshot is saved as out/name."""
+def shoot(run_dir: Path, chromium: str | None = None) -> tuple[bytes, Seen, float]:
+    """Serve the recorded run ``run_dir`` and look at it (``look``), checked against its config.toml's
+    arena size and loss: the screenshot, what it shows, the seconds taken."""
     chromium = chromium or find_chromium()
     if chromium is None:
         raise RuntimeError("no chromium on PATH")
-    run_dir = record(doc, out / "run")
-    world = doc.get("world", {})
+    config = tomllib.loads((run_dir / "config.toml").read_text())
+    world = config.get("world", {})
     size = (float(world.get("width", 1400.0)), float(world.get("height", 800.0)))
-    lost_expected = doc.get("comms", {}).get("loss", 0.0) > 0
+    lost_expected = config.get("comms", {}).get("loss", 0.0) > 0
     served = Served(run_dir)
     try:
-        png, seen, seconds = look(chromium, served.url, size, lost_expected)
+        return look(chromium, served.url, size, lost_expected)
     finally:
         served.close()
-    shot = out / name
+
+
+def check(out: Path, doc: dict = CHECK_RUN, chromium: str | None = None) -> tuple[Seen, Path, float]:
+    """Record ``doc`` under ``out``, serve it, look at it; the screenshot is saved as out/viewer.png."""
+    png, seen, seconds = shoot(record(doc, out / "run"), chromium)
+    shot = out / "viewer.png"
     shot.write_bytes(png)
     return seen, shot, seconds
 
@@ -306,19 +343,27 @@ def check(out: Path, doc: dict = CHECK_RUN, chromium: str | None = None,
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, help="directory for the run and the screenshot (default: a temporary)")
-    p.add_argument("--docs", type=Path, help="make the README's screenshot (of a default-sized run) here")
+    p.add_argument("--run", type=Path, metavar="RUN_DIR",
+                   help="look at this recorded run instead of recording the small check run")
     a = p.parse_args()
+    chromium = find_chromium()
+    if chromium is None:
+        print("browser_check: no chromium on PATH (Debian: apt-get install chromium)", file=sys.stderr)
+        return 2
+    if a.run is not None and not (a.run / "recording.rrd").is_file():
+        print(f"browser_check: --run {a.run}: no recording.rrd there", file=sys.stderr)
+        return 2
     with tempfile.TemporaryDirectory() as tmp:
         out = a.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
-        if a.docs:
-            seen, shot, seconds = check(out, DOCS_RUN, name="viewer-docs.png")
-            a.docs.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(shot, a.docs / "viewer.png")
-            shot = a.docs / "viewer.png"
+        if a.run is not None:
+            png, seen, seconds = shoot(a.run, chromium)
+            shot = out / "viewer.png"
+            shot.write_bytes(png)
         else:
-            seen, shot, seconds = check(out)
+            seen, shot, seconds = check(out, chromium=chromium)
         print(seen.report())
+        print(f"renderer: {renderer(chromium)}")
         print(f"{shot} after {seconds:.0f} s: {'all checks pass' if seen.ok else 'CHECKS FAIL'}")
     return 0 if seen.ok else 1
 
