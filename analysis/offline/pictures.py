@@ -79,22 +79,25 @@ def reduce(image: np.ndarray, scale: int) -> np.ndarray:
     return blocks.mean(axis=(1, 3))
 
 
-def _nearest(a: np.ndarray, b: np.ndarray, reach: int) -> np.ndarray:
-    """Per pixel of a: the smallest over b's pixels within `reach` of its largest channel
-    difference from a."""
+def _unmatched(a: np.ndarray, b: np.ndarray, threshold: float, reach: int) -> np.ndarray:
+    """The mask of a's pixels with no pixel of b within `reach` of them within `threshold` in every
+    channel. Only pixels that differ from b's pixel in their own place are searched further."""
     h, w = a.shape[:2]
+    ys, xs = np.nonzero(np.abs(a - b).max(axis=2) > threshold)
     padded = np.pad(b, ((reach, reach), (reach, reach), (0, 0)), mode="edge")
-    best = np.full((h, w), np.inf)
+    here = a[ys, xs]
+    best = np.full(ys.size, np.inf, dtype=a.dtype)
     for dy in range(2 * reach + 1):
         for dx in range(2 * reach + 1):
-            shifted = padded[dy:dy + h, dx:dx + w]
-            np.minimum(best, np.abs(a - shifted).max(axis=2), out=best)
-    return best
+            np.minimum(best, np.abs(here - padded[ys + dy, xs + dx]).max(axis=1), out=best)
+    mask = np.zeros((h, w), dtype=bool)
+    mask[ys, xs] = best > threshold
+    return mask
 
 
 def differing(a: np.ndarray, b: np.ndarray, threshold: float, reach: int) -> np.ndarray:
     """The mask of pixels that differ (module docstring), for two pictures of one size."""
-    return (_nearest(a, b, reach) > threshold) | (_nearest(b, a, reach) > threshold)
+    return _unmatched(a, b, threshold, reach) | _unmatched(b, a, threshold, reach)
 
 
 def compare(a: np.ndarray, b: np.ndarray, tolerance: Tolerance) -> Difference:
@@ -102,7 +105,7 @@ def compare(a: np.ndarray, b: np.ndarray, tolerance: Tolerance) -> Difference:
     if a.shape != b.shape:
         return Difference(1.0, tolerance, f"size {b.shape[1]}x{b.shape[0]} px, "
                                           f"not {a.shape[1]}x{a.shape[0]} px")
-    a, b = reduce(a, tolerance.scale), reduce(b, tolerance.scale)
+    a, b = (reduce(np.asarray(x, dtype=np.float32), tolerance.scale) for x in (a, b))
     mask = differing(a, b, tolerance.threshold, tolerance.reach)
     return Difference(float(mask.mean()) if mask.size else 0.0, tolerance)
 
