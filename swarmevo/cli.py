@@ -1,4 +1,4 @@
-"""The `swarmevo` command: run, experiment, analyze, view, check."""
+"""The `swarmevo` command: run, experiment, analyze, view, check, images."""
 
 import argparse
 import sys
@@ -9,13 +9,14 @@ from comms import tasks
 from robot import selection
 from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, Config, ConfigError, RunConfig, resolve
 
-USAGE = """usage: swarmevo {run,experiment,analyze,view,check} ...
+USAGE = """usage: swarmevo {run,experiment,analyze,view,check,images} ...
 
   run         one run (inline or distributed) writing a run directory
   experiment  a grid of runs (the study's, or your own axes)
   analyze     measures, statistics, figures and report.md over finished runs
   view        open a run's recording.rrd in the rerun viewer
   check       is a run directory complete and intact (records and recording)?
+  images      make the images the docs ship (docs/img) from runs it makes, or --check them
 """
 
 
@@ -191,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
         return view(rest)
     if command == "check":
         return cmd_check(rest)
+    if command == "images":
+        from swarmevo.images import main as images
+
+        return images(rest)
     print(f"swarmevo: unknown command {command!r}\n{USAGE}", end="", file=sys.stderr)
     return 2
 
