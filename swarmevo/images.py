@@ -33,8 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -377,22 +376,14 @@ def strays(directory: Path, registry: Sequence[Image]) -> list[str]:
     return sorted(p.name for p in directory.glob("*.png") if p.name not in names)
 
 
-@contextmanager
-def _terminate_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the command as Ctrl-C does (runs and the browser stopped, not left behind)."""
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def parser(registry: Sequence[Image]) -> argparse.ArgumentParser:
+    """The `swarmevo images` arguments; a bad one is one line on stderr and exit status 2."""
+    from swarmevo.experiment import _Parser
+
     names = ", ".join(image.name for image in registry)
-    p = argparse.ArgumentParser(prog="swarmevo images", description=__doc__.splitlines()[0])
+    p = _Parser(prog="swarmevo images",
+                description="Make the images the docs ship (docs/img) from runs it makes itself, "
+                            "or --check the shipped ones against what it makes now.")
     p.add_argument("--out", type=Path, default=Path("docs/img"), metavar="DIR",
                    help="where the shipped images are (default docs/img)")
     p.add_argument("--check", action="store_true",
@@ -431,6 +422,8 @@ def main(argv: list[str], registry: Sequence[Image] = IMAGES) -> int:
     if args.out.exists() and not args.out.is_dir():
         print(f"swarmevo images: --out {args.out}: not a directory", file=sys.stderr)
         return 2
+    from swarmevo.experiment import _terminate_as_interrupt  # SIGTERM stops it as Ctrl-C does
+
     start = time.monotonic()
     try:
         with _terminate_as_interrupt(), tempfile.TemporaryDirectory(prefix="swarmevo-images-") as tmp:
