@@ -284,6 +284,9 @@ IMAGES: tuple[Image, ...] = (
           Run((("run.steps", 60_000), ("run.seed", 1), ("comms.loss", 0.25))),
           Screenshot()),
 )
+# The main job's F_s (`swarmevo run` on defaults; a lockstep distributed run has the inline run's
+# records) is one more entry: Image("fitness_main.png", CAPTION, Run(), ReportFigure(
+# "fitness_foraging.png")), and its caption in the README.
 
 
 # --- making and checking -------------------------------------------------------------------

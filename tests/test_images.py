@@ -203,6 +203,20 @@ def test_renderer_versions_compare_by_what_changes_drawing() -> None:
     assert I.rendering("chromium 150.0.7871.100, rerun 0.41.0") == "chromium 150, rerun 0.41"
 
 
+def test_one_runs_report_figure_is_an_image_of_one_entry(tmp_path: Path) -> None:
+    """As the main job's fitness plot will be: Run() of its settings and the report's figure."""
+    small = (("run.robots", 10), ("run.steps", 3000), ("run.record", False), ("world.width", 300.0),
+             ("world.height", 300.0), ("robot.evaluation_ticks", 300), ("robot.evaluation_jitter", 50),
+             ("robot.listening_ticks", 60))
+    image = I.Image("fitness_run.png", "one run", I.Run(small), I.ReportFigure("fitness_foraging.png"))
+    made = I.make_all([image], tmp_path, workers=1)["fitness_run.png"]
+    assert isinstance(made, I.Made) and made.renderer.startswith("matplotlib ")
+    assert read(made.path).shape == (462, 770, 3)
+    with pytest.raises(I.ImageError, match=r"the report has no figure fitness_nowhere.png \(it has: "
+                                           r"fitness_foraging.png, "):
+        I.ReportFigure("fitness_nowhere.png").start(I.source_dir(tmp_path, image.runs), tmp_path / "x.png")
+
+
 # --- the registry and the docs --------------------------------------------------------------
 
 def test_every_shipped_image_is_made_by_an_entry_and_shown_with_its_caption() -> None:
