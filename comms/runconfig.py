@@ -46,12 +46,12 @@ class RunConfig:
     task: str = field(default="foraging", metadata={"choices": lambda: tuple(tasks.TASKS)})
     selection: str = "best"  # a name in robot.selection's registry: checked where it is known
     robots: int = field(default=50, metadata={"min": 1, "max": 65_535})
-    steps: int = field(default=6000, metadata={"min": 1, "max": 2**32 - 2})
+    steps: int = field(default=22_000, metadata={"min": 1, "max": 2**32 - 2})
     seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1})
     clock: str = field(default="lockstep", metadata={"choices": CLOCKS})
     tick_hz: float = field(default=100.0, metadata={"min": 0.1, "max": 100_000.0})
     deadline_s: float = field(default=2.0, metadata={"min": 0.001, "max": 3600.0})
-    robots_per_process: int = field(default=1, metadata={"min": 1, "max": 100_000})
+    robots_per_process: int = field(default=0, metadata={"min": 0, "max": 100_000})  # 0: by cores
     broker_in: str = field(default="world", metadata={"choices": BROKER_HOSTS})
     router_in: str = field(default="world", metadata={"choices": ROUTER_HOSTS})
     start_timeout_s: float = field(default=120.0, metadata={"min": 1.0, "max": 3600.0})

@@ -1,6 +1,7 @@
 """The `swarmevo` command: run, experiment, analyze, view, check, images."""
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -131,7 +132,24 @@ def cmd_run(argv: list[str]) -> int:
     print(f"{out}: {summary['ticks']} ticks in {summary['wall_s']:.2f} s "
           f"({summary['ticks_per_s']:,.0f} ticks/s), {summary['generations_complete']} "
           f"generations complete, last F_s {last}")
+    if len(fs) > 1:
+        print(f"F_s per generation: {sparkline(fs)}  ({fs[0]:.6g} -> {fs[-1]:.6g})")
+    if (out / "recording.rrd").exists():
+        print(f"open the recording: swarmevo view {shlex.quote(str(out))}")
     return 0 if summary.get("ok", True) else 1
+
+
+SPARKS = "▁▂▃▄▅▆▇█"
+
+
+def sparkline(values: list[float]) -> str:
+    """One block character per value, its height the value's place between 0 and the largest
+    (F_s is a mean count: 0 is its floor, so the line shows how far it has risen)."""
+    top = max(max(values), 0.0)
+    if top <= 0:
+        return SPARKS[0] * len(values)
+    return "".join(SPARKS[min(len(SPARKS) - 1, int(max(v, 0.0) / top * (len(SPARKS) - 1) + 0.5))]
+                   for v in values)
 
 
 def default_out(config: Config) -> Path:

@@ -283,10 +283,13 @@ IMAGES: tuple[Image, ...] = (
           "The rerun web viewer on a 60,000-step foraging run with loss 0.25",
           Run((("run.steps", 60_000), ("run.seed", 1), ("comms.loss", 0.25))),
           Screenshot()),
+    # the main job: `swarmevo run` on defaults is distributed; a lockstep distributed run has the
+    # inline run's records, byte for byte, so its figure is drawn from the inline run
+    Image("fitness_main.png",
+          "F_s per generation of the main job, swarmevo run on defaults (50 robots, foraging, "
+          "Best, 22,000 ticks)",
+          Run(), ReportFigure("fitness_foraging.png")),
 )
-# The main job's F_s (`swarmevo run` on defaults; a lockstep distributed run has the inline run's
-# records) is one more entry: Image("fitness_main.png", CAPTION, Run(), ReportFigure(
-# "fitness_foraging.png")), and its caption in the README.
 
 
 # --- making and checking -------------------------------------------------------------------

@@ -20,6 +20,7 @@ from typing import Any
 from analysis.rundir import RECORDS, account_failure, finish_run, read_json, start_run, write_text_atomic
 from comms import access, auth
 from comms import protocol as P
+from comms.runconfig import RunConfig
 from comms.session import free_port, open_session
 from swarmevo.config import Config
 from swarmevo.progress import Progress
@@ -140,6 +141,15 @@ class Launch:
         self.poll()
 
 
+def robots_per_process(run: RunConfig, cores: int | None = None) -> int:
+    """run.robots_per_process, or for 0, from the cores this process may use: the robots split
+    evenly over one robot process per core."""
+    if run.robots_per_process:
+        return run.robots_per_process
+    cores = cores or len(os.sched_getaffinity(0))
+    return -(-run.robots // max(1, cores))
+
+
 def robot_groups(n: int, per_process: int, external: list[tuple[int, int]] = ()
                  ) -> list[tuple[int, int]]:
     """The (first, last) robots of each robot process the launcher starts: `per_process`
@@ -193,7 +203,7 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
         tempfile.mkdtemp(prefix="swarmevo-keys-")) if secure else None, external=list(external))
     endpoint = launch.endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
     keys = P.KeyExprs(launch.run_id)
-    groups = robot_groups(run.robots, run.robots_per_process, external)
+    groups = robot_groups(run.robots, robots_per_process(run), external)
     if run.authenticate:
         launch.admit(["recorder", "launcher" if run.router_in == "world" else "world"]
                      + (["broker"] if run.broker_in == "separate" else [])
@@ -355,7 +365,7 @@ def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[st
         roles[c.role] = roles.get(c.role, 0) + 1
     summary["processes"] = roles
     summary["broker_in"] = launch.config.run.broker_in
-    summary["robots_per_process"] = launch.config.run.robots_per_process
+    summary["robots_per_process"] = robots_per_process(launch.config.run)
     summary["launcher_wall_s"] = wall
     summary["restarts"] = launch.restarts
     summary["external_robots"] = [f"{a}-{b}" for a, b in launch.external]
