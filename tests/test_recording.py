@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 from analysis.live import rrd_writer as R
 from analysis.offline import rrd_reader as rrd
@@ -100,8 +101,9 @@ def recorded_ticks() -> list[int]:
 
 def test_entities_are_all_there(recorded: tuple[Path, rrd.Rrd]) -> None:
     _, rec = recorded
-    expected = {R.CONFIG, R.WALLS, R.ROBOTS, R.TRAILS, R.DELIVERED, R.LOST, R.OBSTACLE_RAYS, R.FOOD_RAYS,
-                R.SWARM_FITNESS, R.food_entity(0), R.food_entity(2)}
+    expected = {R.CONFIG, R.ARENA, R.BOUNDARY, R.WALLS, R.ROBOTS, R.TRAILS, R.DELIVERED, R.LOST,
+                R.OBSTACLE_RAYS, R.FOOD_RAYS, R.SWARM_FITNESS, R.SWARM_BARS}
+    expected |= {R.food_entity(0), R.food_entity(2)}
     expected |= {R.robot_fitness_entity(i) for i in range(N)}
     assert expected <= rec.entities
     assert R.food_entity(3) not in rec.entities  # 25 items make 3 groups of 10
@@ -116,9 +118,6 @@ def test_robot_points_at_every_recorded_tick_match_the_poses_fed(recorded, data)
     np.testing.assert_allclose(positions, fed, rtol=1e-6, atol=1e-4)  # stored as float32
     assert rec.static[R.ROBOTS]["Points2D:radii"] == [RADIUS]
     assert rec.static[R.ROBOTS]["Points2D:labels"] == [str(i) for i in range(N)]
-
-
-MIRROR = 200.0  # the walls' y_min + y_max: stored y' = 200 - y
 
 
 def test_classes_follow_the_phase(recorded, data) -> None:
@@ -146,18 +145,50 @@ def test_one_annotation_context_names_and_colours_every_class(recorded) -> None:
             assert static[next(k for k in static if k.endswith(":class_ids"))] == [style.id], entity
     lost_order = rec.static[R.LOST]["Arrows2D:draw_order"][0]
     assert lost_order > rec.static[R.DELIVERED]["Arrows2D:draw_order"][0]  # never hidden by a delivered one
+    robots = rec.static[R.ROBOTS]["Points2D:draw_order"][0]
+    assert lost_order < robots and rec.static[R.FOOD_RAYS]["LineStrips2D:draw_order"][0] < robots
+    assert rec.static[R.HEADINGS]["LineStrips2D:draw_order"][0] > robots  # a heading on its robot
+    # heads of 7-8 px at any zoom (UI points; was 1 point, heads of 2 px)
+    assert rec.static[R.LOST]["Arrows2D:radii"] == rec.static[R.DELIVERED]["Arrows2D:radii"] == [-2.5]
     legend = {e for e in rec.entities if e.startswith(R.LEGEND + "/") and e.endswith("/name")}
     assert {rec.static[e]["Points2D:labels"][0] for e in legend} == {c.label for c in R.CLASSES}
 
 
-def test_arena_is_stored_y_up_and_read_back_in_the_run_coordinates(recorded, data) -> None:
+def test_a_task_without_food_has_no_food_in_its_legend_or_notes(tmp_path: Path, data) -> None:
+    path = tmp_path / "recording.rrd"
+    record(path, data[:30], food=False)
+    rec = rrd.read(path)
+    names = {rec.static[e]["Points2D:labels"][0] for e in rec.entities
+             if e.startswith(R.LEGEND + "/") and e.endswith("/name")}
+    assert names == {c.label for c in R.CLASSES} - {R.FOOD_STYLE.label, R.FOOD_RAY.label} - \
+        {R.OBSTACLE_RAY.label}  # no rays recorded either
+    assert "food" not in rec.static[R.NOTES]["TextDocument:text"][0]
+    assert R.legend_classes(food=False, rays=True) == tuple(c for c in R.CLASSES if c not in R.FOOD_CLASSES)
+
+
+def test_arena_is_stored_in_the_run_coordinates_under_a_frame_the_viewer_draws_y_up(recorded, data) -> None:
     _, rec = recorded
-    assert rec.mirror == MIRROR
     _, stored = rec.points(R.ROBOTS)
-    np.testing.assert_allclose(stored[3][:, 1], MIRROR - data[3 * EVERY]["positions"][:, 1], atol=1e-4)
-    np.testing.assert_allclose(stored[3][:, 0], data[3 * EVERY]["positions"][:, 0], atol=1e-4)
-    bottom = np.array(rec.static[R.WALLS]["LineStrips2D:strips"])[0]  # the wall along y = 0
-    assert bottom[:, 1].tolist() == [MIRROR, MIRROR]
+    np.testing.assert_allclose(stored[3], data[3 * EVERY]["positions"], atol=1e-4)
+    [frame] = rec.static[R.ARENA]["Transform3D:mat3x3"]
+    np.testing.assert_array_equal(np.array(frame).reshape(3, 3), R.ARENA_FRAME)  # (x, y) -> (x, -y)
+    bounds = R.arena_bounds((0.0, 200.0, 0.0, 200.0), 3.0)  # in the view's frame: y -203 - pad .. 3 + pad
+    y_range = bounds.as_component_batches()[0].as_arrow_array().to_pylist()[0]["y_range"]
+    assert y_range[0] < -203.0 and 3.0 < y_range[1] < 10.0
+
+
+def test_the_outer_wall_is_a_band_outside_the_arena_and_the_interior_walls_are_lines(recorded) -> None:
+    """A robot pressed against the outer wall touches the band's inner edge, as it touches the wall."""
+    _, rec = recorded
+    band = rec.static[R.BOUNDARY]
+    thickness = 2 * band["LineStrips2D:radii"][0]
+    assert thickness == R.BOUNDARY_THICKNESS * RADIUS
+    bottom, right, top, left = np.array(band["LineStrips2D:strips"])
+    assert bottom[:, 1].tolist() == [-thickness / 2] * 2 and top[:, 1].tolist() == [200 + thickness / 2] * 2
+    assert left[:, 0].tolist() == [-thickness / 2] * 2 and right[:, 0].tolist() == [200 + thickness / 2] * 2
+    assert bottom[:, 0].tolist() == [-thickness / 2, 200 + thickness / 2]  # the bands meet at the corners
+    np.testing.assert_array_equal(np.array(rec.static[R.WALLS]["LineStrips2D:strips"]).reshape(-1, 4),
+                                  WALLS[4:])
 
 
 def test_food_is_relogged_only_when_it_changes(recorded, data) -> None:
@@ -194,11 +225,42 @@ def test_robot_fitness_quartiles_per_generation(recorded) -> None:
     assert ticks.tolist() == [t for _, _, t in swarm]
 
 
+def test_fitness_bars_are_by_generation_from_zero_whatever_the_cursor(recorded) -> None:
+    _, rec = recorded
+    robot, swarm = generations()
+    x, values = rec.bars(R.SWARM_BARS)
+    assert x.tolist() == [g for g, _, _ in swarm] and values.tolist() == [v for _, v, _ in swarm]
+    np.testing.assert_allclose(rec.static[R.SWARM_BARS]["BarChart:widths"], R.SWARM_BAR_WIDTH)  # gaps
+    for i, key in enumerate(R.QUARTILE_KEYS):
+        x, values = rec.bars(R.quartile_bars_entity(key))
+        np.testing.assert_allclose(x, np.arange(3) + (i - 1) * R.QUARTILE_BAR_WIDTH)
+        for g in range(3):
+            fitness = [f for _, gg, _, f in robot if gg == g]
+            np.testing.assert_allclose(values[g], np.percentile(fitness, 25 * (i + 1)))
+    assert R.SWARM_BARS not in rec.temporal  # static: the whole run at any time cursor
+
+
+def test_the_bar_charts_are_relogged_as_the_generations_grow(tmp_path: Path) -> None:
+    path = tmp_path / "recording.rrd"
+    with R.Recording(path, config_toml=CONFIG, walls=WALLS, robot_radius=RADIUS, food_radius=1.5, n_robots=2,
+                     every=1, chunk_rows=1) as rec:
+        for g in range(40):
+            rec.world_state(g, np.zeros((2, 2)), np.zeros(2), np.zeros(2, bool), None)
+            rec.swarm_fitness(g, float(g), g)
+    chunks = [c for c in RrdReader(path).stream() if c.entity_path == f"/{R.SWARM_BARS}"]
+    assert 3 <= len(chunks) <= 8  # logged at 8, 10, 13, 17, ... generations and at the end, not 40 times
+    assert rrd.read(path).bars(R.SWARM_BARS)[1].tolist() == [float(g) for g in range(40)]
+
+
+def test_the_default_blueprint_opens_paused(recorded) -> None:
+    path, _ = recorded
+    panel = rrd.read_blueprint(path).static["time_panel"]
+    assert panel["TimePanelBlueprint:play_state"] == [1]  # rerun.blueprint.components.PlayState.Paused
+
+
 def test_walls_and_config_are_static(recorded) -> None:
     _, rec = recorded
-    assert R.WALLS not in rec.temporal and R.CONFIG not in rec.temporal
-    strips = np.array(rec.static[R.WALLS]["LineStrips2D:strips"])
-    np.testing.assert_array_equal(R.y_up(strips, MIRROR).reshape(-1, 4), WALLS)
+    assert not {R.WALLS, R.BOUNDARY, R.ARENA, R.CONFIG} & set(rec.temporal)
     assert CONFIG in rec.config_text()
 
 
@@ -209,8 +271,8 @@ def test_trails_join_consecutive_recorded_positions(recorded, data) -> None:
     for t, row in zip(col.times, col.rows, strict=True):
         segs = np.array(row.as_py())
         assert segs.shape == (N, 2, 2)
-        np.testing.assert_allclose(R.y_up(segs[:, 0], MIRROR), data[t - EVERY]["positions"], atol=1e-4)
-        np.testing.assert_allclose(R.y_up(segs[:, 1], MIRROR), data[t]["positions"], atol=1e-4)
+        np.testing.assert_allclose(segs[:, 0], data[t - EVERY]["positions"], atol=1e-4)
+        np.testing.assert_allclose(segs[:, 1], data[t]["positions"], atol=1e-4)
 
 
 def test_headings_run_from_the_centre_to_the_rim(recorded, data) -> None:
@@ -218,7 +280,7 @@ def test_headings_run_from_the_centre_to_the_rim(recorded, data) -> None:
     col = rec.column(R.HEADINGS, "LineStrips2D:strips")
     assert col.times.tolist() == recorded_ticks()
     for t, row in zip(col.times, col.rows, strict=True):
-        segs = R.y_up(np.array(row.as_py()), MIRROR)
+        segs = np.array(row.as_py())
         d = data[t]
         np.testing.assert_allclose(segs[:, 0], d["positions"], atol=1e-3)
         unit = np.stack((np.cos(d["angles"]), np.sin(d["angles"])), axis=1)
@@ -229,7 +291,7 @@ def test_headings_run_from_the_centre_to_the_rim(recorded, data) -> None:
     (R.DELIVERED, "senders", "receivers"), (R.LOST, "lost_senders", "lost_receivers")])
 def test_arrows_are_the_distinct_transfers_since_the_previous_recorded_tick(recorded, data, entity, senders,
                                                                             receivers) -> None:
-    """Rim to rim, a lost one half as long: checked in the stored (y-up) frame."""
+    """Rim to rim, a lost one half as long."""
     _, rec = recorded
     times, origins = rec.points(entity, "Arrows2D:origins")
     _, vectors = rec.points(entity, "Arrows2D:vectors")
@@ -238,7 +300,7 @@ def test_arrows_are_the_distinct_transfers_since_the_previous_recorded_tick(reco
         latest = np.searchsorted(times, t, side="right") - 1  # what the viewer shows at t (latest-at)
         o, v = (origins[latest], vectors[latest]) if latest >= 0 else (np.zeros((0, 2)), np.zeros((0, 2)))
         assert len(o) == len(pairs), t
-        pos = R.y_up(data[t]["positions"], MIRROR).astype(np.float64)
+        pos = data[t]["positions"].astype(np.float32).astype(np.float64)
         share = 0.5 if entity == R.LOST else 1.0
         for s, r in pairs:  # an arrow from the sender's rim (centre if the bodies touch) towards the receiver
             d = pos[r] - pos[s]
@@ -259,7 +321,7 @@ def test_rays_start_at_the_rim_and_reach_activation_times_range(recorded, data) 
     d = data[t]
     k = 3
     unit = np.array([np.cos(d["angles"][2] + k * np.pi / 4), np.sin(d["angles"][2] + k * np.pi / 4)])
-    np.testing.assert_allclose(R.y_up(segs[2, k, 0], MIRROR), d["positions"][2] + RADIUS * unit, atol=1e-3)
+    np.testing.assert_allclose(segs[2, k, 0], d["positions"][2] + RADIUS * unit, atol=1e-3)
     length = np.linalg.norm(segs[2, k, 1] - segs[2, k, 0])
     np.testing.assert_allclose(length, d["obstacle_rays"][2, k] * RANGE, rtol=1e-4)
 

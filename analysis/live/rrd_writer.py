@@ -7,17 +7,19 @@ folded into a sender x receiver matrix. Recorded ticks are copied into numpy buf
 and sent with ``send_columns``, one chunk per entity per flush, never one ``rr.log``
 per tick.
 
-The arena is stored y-up for the viewer, whose 2-D views put y = 0 at the top: every
-arena point is recorded as (x, y') with y' = y_min + y_max - y over the walls' extent
-(for an arena from 0 to H: y' = H - y), so the picture is a y-up plot of the run and
-hover coordinates read (x, H - y). ``rrd_reader`` undoes it.
+Every arena entity holds the run's own coordinates (x, y), y up. rerun's 2-D views put y = 0 at the
+top, so the ``arena`` entity is turned over about the x axis (``ARENA_FRAME``: y -> -y); the arena view
+looks at it from the root, where it is drawn y up. The tooltip of a hovered item lists its positions in
+the run's coordinates; its first line, "Hover position", is the view's own frame and reads (x, -y, z).
 
-What is shown (entity paths are the module constants below); colours and names come from
-one annotation context (``CLASSES``), which is also the legend:
+What is shown (entity paths are the module constants below); colours, names, draw order and line
+widths come from one ``Style`` per class (``CLASSES``, also the annotation context and the legend):
 
 - ``config``: the run's resolved configuration (TOML in a markdown document), static;
-  ``notes``: how to read the views, static; ``legend/*``: a swatch and a name per class.
-- ``arena/walls``: the walls as line segments, static.
+  ``notes``: how to read the views, static; ``legend/*``: a swatch and a name per class the task draws.
+- ``arena/boundary``: the outer wall as a band just outside the arena, its inner edge on the physical
+  wall, so a robot pressed against it touches the band; ``arena/walls``: the interior walls (segments
+  without thickness, as the physics has them) as thin lines; both static.
 - ``arena/robots``: one disc per robot (instance i = robot id) of its body radius, class =
   phase (evaluating / listening), re-logged on change; the id is its label, shown on hover.
 - ``arena/headings``: per recorded tick, a line from each robot's centre to its rim.
@@ -29,13 +31,16 @@ one annotation context (``CLASSES``), which is also the legend:
   (rim to rim) per distinct sender -> receiver pair among all deliveries reported
   since the previous recorded tick, drawn between the robots' positions at t; a lost
   arrow stops halfway and is drawn above the delivered ones, so a pair with both
-  outcomes in one window shows both.
+  outcomes in one window shows both. Arrows lie under the robots, so one never hides a robot it passes.
 - ``arena/rays/obstacle`` and ``.../food`` (only with ``record_rays``): each ray from
   the robot's rim to the sensed distance (activation x sensor range).
 - ``fitness/swarm``: F_s per generation; ``fitness/robots``: lower quartile, median and
   upper quartile of the robots' fitness per generation (once every robot finished it);
   ``fitness/robot/<id>``: each robot's fitness at the end of each of its generations
-  (in a view that is hidden by default); all on the ``generation`` and ``tick`` timelines.
+  (in a view that is hidden by default); all scalar series on the ``generation`` and ``tick`` timelines.
+- ``fitness/bars/swarm`` and ``fitness/bars/robots/{q1,median,q3}``: the same F_s and quartiles as
+  static bar charts over the generation (x = generation, bars from 0): what the fitness views show,
+  whatever the time cursor; re-logged as generations complete (``BARS_GROWTH``) and at the end.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from analysis.rundir import RECORDING
+from comms import tasks
 from comms.runconfig import RunConfig
 from comms.tasks import ray_angles
 from world.config import WorldConfig
@@ -69,6 +75,8 @@ GENERATION = "generation"
 CONFIG = "config"
 NOTES = "notes"
 LEGEND = "legend"
+ARENA = "arena"
+BOUNDARY = "arena/boundary"
 WALLS = "arena/walls"
 ROBOTS = "arena/robots"
 HEADINGS = "arena/headings"
@@ -81,6 +89,11 @@ FOOD_RAYS = "arena/rays/food"
 ROBOT_FITNESS = "fitness/robot"
 FITNESS_QUARTILES = "fitness/robots"
 SWARM_FITNESS = "fitness/swarm"
+SWARM_BARS = "fitness/bars/swarm"
+QUARTILE_BARS = "fitness/bars/robots"
+
+ARENA_FRAME = np.diag([1.0, -1.0, -1.0])
+"""The arena entity's rotation in the viewer's root frame: half a turn about x, (x, y, z) -> (x, -y, -z)."""
 
 DEFAULT_EVERY = RunConfig.record_every
 """run.record_every's default, 25: ~2-3 KB per recorded tick at 50 robots / 150 food / ~50
@@ -92,37 +105,58 @@ TRAIL_RECORDED = 6
 """Recorded ticks a trail spans by default."""
 PLAYBACK_FPS = 30.0
 """Frames per second of the viewer's playback; one recorded tick per frame."""
+BOUNDARY_THICKNESS = 0.75
+"""Thickness of the outer wall's band, in robot radii (scene units: it scales with the zoom)."""
+BARS_GROWTH = 1.25
+"""The bar charts are re-logged (static, whole) once the generations grew by this factor (and at the
+end), so that re-logging costs O(generations) in all."""
 
 
 class Style(NamedTuple):
-    """One class of the annotation context: what it is called and how it is drawn."""
+    """One class of the annotation context: what it is called and how it is drawn (``order``: rerun's draw
+    order, higher on top; ``width``: a line's radius, negative in UI points (the same at any zoom),
+    positive in robot radii (scaled with the robots), None for discs)."""
 
     id: int
     label: str
     rgba: int
+    order: float
+    width: float | None = None
 
 
-EVALUATING = Style(0, "evaluating robot", 0x2F6FE4FF)
-LISTENING = Style(1, "listening robot", 0xF39C12FF)
-HEADING = Style(2, "heading", 0xFFFFFFFF)
-TRAIL = Style(3, "trail", 0x17B5B5A0)
-FOOD_STYLE = Style(4, "food", 0x2CA02CFF)
-WALL = Style(5, "wall", 0x808080FF)
-DELIVERED_STYLE = Style(6, "genome delivered", 0xA24BFFFF)
-LOST_STYLE = Style(7, "genome lost", 0xFF2020FF)
-OBSTACLE_RAY = Style(8, "obstacle ray", 0xA0A0A080)
-FOOD_RAY = Style(9, "food ray", 0x2CA02C80)
-CLASSES = (EVALUATING, LISTENING, HEADING, TRAIL, FOOD_STYLE, WALL, DELIVERED_STYLE, LOST_STYLE,
-           OBSTACLE_RAY, FOOD_RAY)
-"""The legend: every colour the arena uses, by class id (robots' class id = listening)."""
+TRAIL = Style(3, "trail", 0x17B5B5A0, 10.0, -1.0)
+OBSTACLE_RAY = Style(8, "obstacle ray", 0xA0A0A080, 15.0, -0.5)
+FOOD_RAY = Style(9, "food ray", 0x2CA02C80, 15.0, -0.5)
+FOOD_STYLE = Style(4, "food", 0x2CA02CFF, 20.0)
+DELIVERED_STYLE = Style(6, "genome delivered", 0xA24BFFFF, 24.0, -2.5)
+LOST_STYLE = Style(7, "genome lost", 0xFF2020FF, 25.0, -2.5)
+WALL = Style(5, "wall", 0x808080FF, 28.0, -1.0)
+EVALUATING = Style(0, "evaluating robot", 0x2F6FE4FF, 30.0)
+LISTENING = Style(1, "listening robot", 0xF39C12FF, 30.0)
+HEADING = Style(2, "heading", 0xFFFFFFFF, 31.0, -0.75)
+CLASSES = tuple(sorted((EVALUATING, LISTENING, HEADING, TRAIL, FOOD_STYLE, WALL, DELIVERED_STYLE, LOST_STYLE,
+                        OBSTACLE_RAY, FOOD_RAY), key=lambda c: c.id))
+"""Every colour the arena uses, by class id (robots' class id = listening); arrows lie under the robots
+(and above food and trails), so an arrow never hides a robot it passes. An arrow's width sets its head
+(rerun draws it twice as wide as the shaft): 2.5 UI points give heads 7-8 px across and shafts 4-5 px at
+any zoom, a direction one reads in a default-sized arena (robots 10 px across) as in a small one."""
+FOOD_CLASSES = (FOOD_STYLE, FOOD_RAY)
+RAY_CLASSES = (OBSTACLE_RAY, FOOD_RAY)
 
 LEGEND_CELL = (8.0, 2.4)
 """Width and height of a legend cell, in the legend view's units."""
+LEGEND_ROBOT = 0.6
+"""A robot's radius in the legend, in its units."""
 LEGEND_TEXT_RGBA = 0x808080FF
 SWARM_RGBA = 0xD4A017FF
 QUARTILES = ("lower quartile", "median", "upper quartile")
+QUARTILE_KEYS = ("q1", "median", "q3")
 QUARTILE_RGBA = np.array([0x7FA7E8FF, 0x1F4FB4FF, 0x7FA7E8FF], dtype=np.uint32)
-# Line radii are negative: rerun reads them as UI points, visible whatever the arena's scale.
+SWARM_BAR_WIDTH = 0.7
+"""Width of an F_s bar, in generations: gaps between the bars keep each one distinct."""
+QUARTILE_BAR_WIDTH = 0.27
+"""Width of each of a generation's three quartile bars (lower quartile, median, upper quartile, side
+by side), in generations."""
 
 _STRIPS_TYPE = rr.components.LineStrip2DBatch([[[0.0, 0.0], [1.0, 1.0]]]).as_arrow_array().type
 
@@ -147,17 +181,48 @@ def robot_fitness_entity(robot: int) -> str:
     return f"{ROBOT_FITNESS}/{robot}"
 
 
-def mirror_of(walls: np.ndarray) -> float:
-    """y_min + y_max of the walls: an arena point (x, y) is recorded as (x, mirror - y)."""
-    ys = np.asarray(walls, dtype=np.float64).reshape(-1, 4)[:, 1::2]
-    return float(ys.min() + ys.max())
+def quartile_bars_entity(key: str) -> str:
+    """Entity path of one quartile's bar chart (``key`` in QUARTILE_KEYS)."""
+    return f"{QUARTILE_BARS}/{key}"
 
 
-def y_up(points: np.ndarray, mirror: float) -> np.ndarray:
-    """Points (..., 2) as recorded (and back: the map is its own inverse), as float32."""
-    out = np.array(points, dtype=np.float32)
-    out[..., 1] = mirror - out[..., 1]
-    return out
+def legend_classes(food: bool, rays: bool) -> tuple[Style, ...]:
+    """The classes a run draws, in legend order: no food or food rays in a task without food, no rays
+    unless recorded."""
+    return tuple(c for c in CLASSES if (food or c not in FOOD_CLASSES) and (rays or c not in RAY_CLASSES))
+
+
+def bounding_box(walls: np.ndarray) -> tuple[float, float, float, float]:
+    """x0, x1, y0, y1 of the wall segments (W, 4)."""
+    w = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+    return float(w[:, 0::2].min()), float(w[:, 0::2].max()), float(w[:, 1::2].min()), float(w[:, 1::2].max())
+
+
+def boundary_normals(walls: np.ndarray) -> np.ndarray:
+    """(W, 2) outward normals of the wall segments (W, 4) that lie on the walls' bounding box (the
+    arena's outer wall); (0, 0) for the others (interior walls)."""
+    w = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+    x0, x1, y0, y1 = bounding_box(w)
+    normals = np.zeros((len(w), 2))
+    for col, value, normal in ((0, x0, (-1.0, 0.0)), (0, x1, (1.0, 0.0)), (1, y0, (0.0, -1.0)),
+                               (1, y1, (0.0, 1.0))):
+        on = (w[:, col] == value) & (w[:, col + 2] == value) & ~normals.any(axis=1)
+        normals[on] = normal
+    return normals
+
+
+def boundary_bands(walls: np.ndarray, thickness: float) -> np.ndarray:
+    """(B, 2, 2) centre lines of the outer wall drawn as bands of ``thickness`` (radius thickness / 2):
+    each boundary segment moved outwards by half the thickness, so that the band's inner edge is the
+    physical wall, and lengthened by as much at both ends, so that the bands (with rerun's round caps)
+    close the corners, rounded outside."""
+    w = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+    normals = boundary_normals(w)
+    on = normals.any(axis=1)
+    a, b, outward = w[on, :2], w[on, 2:], normals[on]
+    d = (b - a) / np.maximum(np.hypot(*(b - a).T), 1e-12)[:, None]
+    shift = 0.5 * thickness * outward
+    return np.stack((a - 0.5 * thickness * d + shift, b + 0.5 * thickness * d + shift), axis=1)
 
 
 def strips_array(strips: np.ndarray) -> pa.Array:
@@ -198,6 +263,22 @@ def transfer_arrows(origin: np.ndarray, target: np.ndarray,
     return origin + shrink * d, d * (1.0 - 2.0 * shrink)
 
 
+def bar_charts(generations: np.ndarray, values: np.ndarray) -> list[tuple[str, rr.BarChart]]:
+    """The fitness bar charts of (G,) generations and (G, 4) values (F_s, lower quartile, median, upper
+    quartile; NaN where a generation has none): F_s as one bar per generation, the quartiles side by
+    side around it."""
+    g = np.asarray(generations, dtype=np.float64)
+    out = []
+    for entity, column, offset, width, rgba in (
+            (SWARM_BARS, 0, 0.0, SWARM_BAR_WIDTH, SWARM_RGBA),
+            *((quartile_bars_entity(k), 1 + i, (i - 1) * QUARTILE_BAR_WIDTH, QUARTILE_BAR_WIDTH,
+               int(QUARTILE_RGBA[i])) for i, k in enumerate(QUARTILE_KEYS))):
+        keep = ~np.isnan(values[:, column])
+        out.append((entity, rr.BarChart(values[keep, column], abscissa=g[keep] + offset,
+                                        widths=np.full(int(keep.sum()), width), color=rgba)))
+    return out
+
+
 def _whole_run() -> rrb.TimeAxis:
     """A plot's time axis over the whole recording, whatever the time cursor."""
     return rrb.TimeAxis(view_range=rrb.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
@@ -205,36 +286,43 @@ def _whole_run() -> rrb.TimeAxis:
                         link=rrb.components.LinkAxis.Independent)
 
 
+def arena_bounds(bounds: tuple[float, float, float, float], margin: float) -> rrb.VisualBounds2D:
+    """The arena view's bounds, in its frame (y -> -y, ``ARENA_FRAME``): the arena (x0, x1, y0, y1)
+    and ``margin`` around it."""
+    pad = 0.015 * max(bounds[1] - bounds[0], bounds[3] - bounds[2]) + margin
+    return rrb.VisualBounds2D(x_range=(bounds[0] - pad, bounds[1] + pad),
+                              y_range=(-bounds[3] - pad, -bounds[2] + pad))
+
+
 def default_blueprint(trail_ticks: int, bounds: tuple[float, float, float, float] | None = None,
-                      every: int = DEFAULT_EVERY) -> rrb.Blueprint:
-    """Arena on the left (bounds = x0, x1, y0, y1 of the arena; trails as a sliding window of
-    ``trail_ticks``), fitness, legend, notes and config on the right; the time panel on ``tick``,
-    playing one recorded tick (``every`` ticks) per frame."""
+                      every: int = DEFAULT_EVERY, legend: tuple[Style, ...] = CLASSES,
+                      margin: float = 0.0) -> rrb.Blueprint:
+    """Arena on the left (bounds = x0, x1, y0, y1 of the arena, ``margin`` the outer wall's thickness;
+    trails as a sliding window of ``trail_ticks``), fitness by generation, the ``legend`` classes,
+    notes and config on the right; the time panel on ``tick``, paused (so that scrubbing does not play
+    either), playing one recorded tick (``every`` ticks) per frame when asked."""
     trail_range = rrb.VisibleTimeRanges(
         timeline=TICK,
         start=rrb.TimeRangeBoundary.cursor_relative(seq=-trail_ticks),
         end=rrb.TimeRangeBoundary.cursor_relative(),
     )
-    visual_bounds = None
-    if bounds is not None:
-        pad = 0.015 * max(bounds[1] - bounds[0], bounds[3] - bounds[2])
-        visual_bounds = rrb.VisualBounds2D(x_range=(bounds[0] - pad, bounds[1] + pad),
-                                           y_range=(bounds[2] - pad, bounds[3] + pad))
     w, h = LEGEND_CELL
-    legend_bounds = rrb.VisualBounds2D(x_range=(-0.5 * w, 1.5 * w),
-                                       y_range=(-0.5 * h, 0.5 * h * len(CLASSES)))
+    rows = -(-len(legend) // 2)
+    legend_bounds = rrb.VisualBounds2D(x_range=(-0.5 * w, 1.5 * w), y_range=(-0.5 * h, h * (rows - 0.5)))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="/arena", name="arena (y up)", visual_bounds=visual_bounds,
+            rrb.Spatial2DView(origin="/", contents=[f"+ /{ARENA}/**"], name="arena (y up)",
+                              visual_bounds=None if bounds is None else arena_bounds(bounds, margin),
                               overrides={f"/{TRAILS}": trail_range}),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"/{SWARM_FITNESS}", name="swarm fitness F_s per generation",
-                                   axis_x=_whole_run(), plot_legend=rrb.PlotLegend(visible=False)),
-                rrb.TimeSeriesView(origin=f"/{FITNESS_QUARTILES}",
-                                   name="robot fitness per generation: median (dark), quartiles (light)",
-                                   axis_x=_whole_run(), plot_legend=rrb.PlotLegend(visible=False)),
-                rrb.TimeSeriesView(origin=f"/{ROBOT_FITNESS}", name="each robot's fitness", visible=False,
-                                   axis_x=_whole_run(), plot_legend=rrb.PlotLegend(visible=False)),
+                rrb.BarChartView(origin=f"/{SWARM_BARS}", name="swarm fitness F_s by generation",
+                                 plot_legend=rrb.PlotLegend(visible=False)),
+                rrb.BarChartView(origin=f"/{QUARTILE_BARS}",
+                                 name="robot fitness by generation: quartiles, median (dark) in the middle",
+                                 plot_legend=rrb.PlotLegend(visible=False)),
+                rrb.TimeSeriesView(origin=f"/{ROBOT_FITNESS}", name="each robot's fitness, by tick",
+                                   visible=False, axis_x=_whole_run(),
+                                   plot_legend=rrb.PlotLegend(visible=False)),
                 rrb.Horizontal(
                     rrb.Spatial2DView(origin=f"/{LEGEND}", name="legend", visual_bounds=legend_bounds),
                     rrb.Tabs(rrb.TextDocumentView(origin=f"/{NOTES}", name="how to read"),
@@ -246,25 +334,41 @@ def default_blueprint(trail_ticks: int, bounds: tuple[float, float, float, float
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=TICK, fps=PLAYBACK_FPS, playback_speed=float(every), state="collapsed"),
+        rrb.TimePanel(timeline=TICK, fps=PLAYBACK_FPS, playback_speed=float(every), play_state="paused",
+                      state="collapsed"),
     )
 
 
-def notes(mirror: float, every: int, trail_ticks: int) -> str:
-    """The 'how to read' document: what the views show and how."""
+NAVIGATION_HELP = (
+    "**Zoom and pan** (the arena): scroll or drag pans, **Ctrl + scroll** (pinch on a trackpad) zooms."
+    " Lost the arena? **Ctrl+K**, type *reset*, choose **Reset to default blueprint**: the views are as"
+    " they opened (rerun 0.41's double-click does not bring the arena back). Space plays and pauses.")
+
+
+def notes(every: int, trail_ticks: int, food: bool = True) -> str:
+    """The 'how to read' document: what the views show, how to move about, and what hovering shows."""
+    things = "green dots: food; grey: walls" if food else "grey: walls"
     return "\n".join((
-        f"**Arena** (`tick` timeline; one tick in {every} recorded, playback one recorded tick per frame)",
+        f"**Arena** (`tick` timeline; one tick in {every} recorded). Opens paused; `swarmevo view` opens"
+        " it at the busiest tick (the most genome transfers, a lost one among them if any were lost).",
         "",
-        f"- drawn y up: the viewer shows y' = {mirror:g} - y, so hover coordinates read (x, {mirror:g} - y)",
+        "- drawn y up, in the run's coordinates: the outer wall is the band just outside the arena, its"
+        " inner edge the wall a robot touches",
         "- discs: robots at their radius, blue evaluating, orange listening; white line: heading;"
         " the id on hover",
-        "- arrows: genomes heard since the previous recorded tick, sender to receiver; a lost one is"
-        " red, stops halfway and lies above a delivered one of the same pair",
-        f"- trails: the last {trail_ticks} ticks; green dots: food; grey: walls",
+        "- arrows: genomes heard since the previous recorded tick, sender to receiver (the head at the"
+        " receiver), under the robots; a lost one is red, stops halfway and lies above a delivered one of"
+        " the same pair",
+        f"- trails: the last {trail_ticks} ticks; {things}",
+        "- hover: the item's *positions* are the run's (x, y); rerun's first line, *Hover position*, is"
+        " the view's own frame, (x, -y, z)",
         "",
-        "**Fitness**: F_s (sum over the robots) and the robots' quartiles per generation, at the tick"
-        " the last robot finished it; the `generation` timeline plots them by generation. Each robot's"
-        " own series: the hidden view \"each robot's fitness\" (blueprint panel, eye icon).",
+        NAVIGATION_HELP,
+        "",
+        "**Fitness**, by generation (x: generation, bars from 0), over the whole run: F_s (the sum over"
+        " the robots); the robots' lower quartile, median (dark) and upper quartile, side by side. Each"
+        " robot's own series, by tick: the hidden view \"each robot's fitness, by tick\" (blueprint panel,"
+        " eye icon).",
     ))
 
 
@@ -276,7 +380,8 @@ class Recording:
                  record_rays: bool = False, sensor_range: float = WorldConfig.sensor_range,
                  ray_layout: str = WorldConfig.ray_layout, live: bool = False,
                  live_url: str | None = None, application_id: str = "swarmevo",
-                 chunk_rows: int = 512, flush_seconds: float = 2.0, trail_ticks: int | None = None) -> None:
+                 chunk_rows: int = 512, flush_seconds: float = 2.0, trail_ticks: int | None = None,
+                 food: bool = True) -> None:
         """Open ``path`` for writing and, with ``live``, also stream to a running viewer at ``live_url``.
 
         ``every``: record one tick in ``every``. ``chunk_rows``: recorded ticks buffered
@@ -284,6 +389,7 @@ class Recording:
         since the last flush (checked on recorded ticks only), so that a slow
         (distributed) run or a live viewer sees data promptly and a killed process loses
         little. ``trail_ticks``: length of the trails in the default blueprint (6 * every).
+        ``food``: whether the task has food (its legend and notes name food only then).
         """
         if every < 1 or chunk_rows < 1:
             raise ValueError(f"every and chunk_rows must be >= 1, got {every}, {chunk_rows}")
@@ -295,15 +401,17 @@ class Recording:
         self.sensor_range = float(sensor_range)
         self.ray_layout = ray_layout
         self.record_rays = bool(record_rays)
+        self.food = bool(food)
+        self.legend = legend_classes(self.food, self.record_rays)
         self.chunk_rows = int(chunk_rows)
         self.flush_seconds = float(flush_seconds)
         self.trail_ticks = int(trail_ticks if trail_ticks is not None else TRAIL_RECORDED * self.every)
         walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
-        self.mirror = mirror_of(walls)
+        self.boundary_thickness = BOUNDARY_THICKNESS * self.robot_radius
         self._off = False  # closed, or disabled by an error: record nothing more
         self._closed = False
 
-        # one chunk of recorded ticks, positions and angles as the viewer draws them (y up)
+        # one chunk of recorded ticks, positions and angles
         self._ticks = np.zeros(self.chunk_rows, dtype=np.int64)
         self._pos = np.zeros((self.chunk_rows, n, 2), dtype=np.float32)
         self._ang = np.zeros((self.chunk_rows, n), dtype=np.float32)
@@ -329,6 +437,8 @@ class Recording:
         self._swarm: list[tuple[int, int, float]] = []
         self._generations = 0  # F_s values reported so far
         self._quartiles: list[tuple[int, int, float, float, float]] = []
+        self._bars: dict[int, list[float]] = {}  # generation -> F_s, q1, median, q3 (NaN: not known)
+        self._bars_logged = 0  # generations in the bar charts last logged
         self._last_flush = time.monotonic()
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -340,9 +450,9 @@ class Recording:
                 sinks.append(rr.GrpcSink(url))
             else:  # a dead gRPC sink would slow every flush and hold close() for ~15 s
                 log.warning("no rerun viewer at %s: recording to %s only", url, self.path)
-        xs, ys = walls[:, 0::2], walls[:, 1::2]
-        bounds = (float(xs.min()), float(xs.max()), float(ys.min()), float(ys.max()))
-        self._rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.trail_ticks, bounds, self.every))
+        blueprint = default_blueprint(self.trail_ticks, bounding_box(walls), self.every, self.legend,
+                                      self.boundary_thickness)
+        self._rec.set_sinks(*sinks, default_blueprint=blueprint)
         self._rec.send_recording_name(self.path.parent.name)  # the run directory, in the viewer's list
         self._log_static(config_toml, walls)
 
@@ -401,16 +511,18 @@ class Recording:
         k, self._generations = self._generations, self._generations + 1
         # the k-th value of every robot's series (a robot's new incarnation restarts its numbers)
         column = [s[k] for s in self._series if len(s) > k]
+        quartiles = [float("nan")] * 3
         if column:
-            q1, median, q3 = np.percentile(column, [25.0, 50.0, 75.0]).tolist()
-            self._quartiles.append((int(generation), int(tick), q1, median, q3))
+            quartiles = np.percentile(column, [25.0, 50.0, 75.0]).tolist()
+            self._quartiles.append((int(generation), int(tick), *quartiles))
+        self._bars[int(generation)] = [float(value), *quartiles]
 
     def flush(self, timeout_sec: float = 10.0) -> None:
         """Send everything buffered and wait until the sinks have it (e.g. at a checkpoint)."""
         if self._off:
             return
         try:
-            self._flush(fitness=True)
+            self._flush(fitness=True, bars=True)
         except Exception:
             self._fail("flush failed")
             return
@@ -425,7 +537,7 @@ class Recording:
             return
         self._closed = self._off = True
         try:
-            self._flush(fitness=True)
+            self._flush(fitness=True, bars=True)
         except Exception:
             log.exception("rerun recorder: final flush failed")
         self._wait(10.0)
@@ -455,67 +567,59 @@ class Recording:
         rec.log("/", rr.AnnotationContext([(c.id, c.label, c.rgba) for c in CLASSES]), static=True)
         rec.log(CONFIG, rr.TextDocument(f"```toml\n{config_toml}\n```", media_type=rr.MediaType.MARKDOWN),
                 static=True)
-        rec.log(NOTES, rr.TextDocument(notes(self.mirror, self.every, self.trail_ticks),
+        rec.log(NOTES, rr.TextDocument(notes(self.every, self.trail_ticks, self.food),
                                        media_type=rr.MediaType.MARKDOWN), static=True)
         self._log_legend()
-        rec.log(WALLS, rr.LineStrips2D(y_up(walls.reshape(-1, 2, 2), self.mirror), class_ids=WALL.id,
-                                       radii=-1.5, show_labels=False), static=True)
+        rec.log(ARENA, rr.Transform3D(mat3x3=ARENA_FRAME), static=True)
+        self._log_walls(walls)
         rec.log(ROBOTS, rr.Points2D.from_fields(
             radii=[self.robot_radius], labels=[str(i) for i in range(self.n_robots)], show_labels=False,
-            draw_order=[30.0]), static=True)
-        rec.log(HEADINGS, rr.LineStrips2D.from_fields(class_ids=[HEADING.id], radii=[-0.75],
-                                                      show_labels=False, draw_order=[31.0]), static=True)
-        rec.log(TRAILS, rr.LineStrips2D.from_fields(class_ids=[TRAIL.id], radii=[-1.0], show_labels=False,
-                                                    draw_order=[10.0]), static=True)
-        for entity, style, order in ((DELIVERED, DELIVERED_STYLE, 40.0), (LOST, LOST_STYLE, 41.0)):
-            rec.log(entity, rr.Arrows2D.from_fields(class_ids=[style.id], radii=[-1.0], show_labels=False,
-                                                    draw_order=[order]), static=True)
+            draw_order=[EVALUATING.order]), static=True)
+        lines = ((HEADINGS, HEADING), (TRAILS, TRAIL))
         if self.record_rays:
-            for entity, style in ((OBSTACLE_RAYS, OBSTACLE_RAY), (FOOD_RAYS, FOOD_RAY)):
-                rays = rr.LineStrips2D.from_fields(class_ids=[style.id], radii=[-0.5], show_labels=False,
-                                                   draw_order=[15.0])
-                rec.log(entity, rays, static=True)
+            lines += ((OBSTACLE_RAYS, OBSTACLE_RAY), (FOOD_RAYS, FOOD_RAY))
+        for entity, style in lines:
+            rec.log(entity, rr.LineStrips2D.from_fields(**_drawn_as(style, self.robot_radius)), static=True)
+        for entity, style in ((DELIVERED, DELIVERED_STYLE), (LOST, LOST_STYLE)):
+            rec.log(entity, rr.Arrows2D.from_fields(**_drawn_as(style, self.robot_radius)), static=True)
         rec.log(SWARM_FITNESS, rr.SeriesLines(names="F_s", colors=SWARM_RGBA, widths=2.0), static=True)
-        rec.log(SWARM_FITNESS, rr.SeriesPoints(names="F_s", colors=SWARM_RGBA, marker_sizes=3.0), static=True)
         rec.log(FITNESS_QUARTILES, rr.SeriesLines(names=QUARTILES, colors=QUARTILE_RGBA,
                                                   widths=[1.0, 2.0, 1.0]), static=True)
-        rec.log(FITNESS_QUARTILES, rr.SeriesPoints(names=QUARTILES, colors=QUARTILE_RGBA,
-                                                   marker_sizes=[2.0, 3.0, 2.0]), static=True)
         for i in range(self.n_robots):
             rec.log(robot_fitness_entity(i), rr.SeriesLines(names=f"robot {i}"), static=True)
 
+    def _log_walls(self, walls: np.ndarray) -> None:
+        """The outer wall as bands outside the arena (scene-unit radius: the band's inner edge stays on the
+        physical wall at any zoom), the interior walls as thin lines on their segments."""
+        interior = walls[~boundary_normals(walls).any(axis=1)].reshape(-1, 2, 2)
+        bands = boundary_bands(walls, self.boundary_thickness)
+        if len(bands):
+            self._rec.log(BOUNDARY, rr.LineStrips2D(bands.astype(np.float32), class_ids=WALL.id,
+                                                    radii=0.5 * self.boundary_thickness, show_labels=False,
+                                                    draw_order=WALL.order), static=True)
+        if len(interior):
+            self._rec.log(WALLS, rr.LineStrips2D(interior.astype(np.float32), class_ids=WALL.id,
+                                                 radii=WALL.width, show_labels=False, draw_order=WALL.order),
+                          static=True)
+
     def _log_legend(self) -> None:
-        """One cell per class in a grid of two columns: a swatch drawn as the arena draws it, the name
-        under it (rerun draws a point's label under the point)."""
-        rec = self._rec
-        for i, c in enumerate(CLASSES if self.record_rays else CLASSES[:-2]):
+        """One cell per class the run draws, in a grid of two columns: a swatch drawn as the arena draws
+        it, the name under it (rerun draws a point's label under the point)."""
+        for i, c in enumerate(self.legend):
             x, y = LEGEND_CELL[0] * (i % 2), LEGEND_CELL[1] * (i // 2)
             entity = f"{LEGEND}/{c.id}"
-            if c in (EVALUATING, LISTENING, FOOD_STYLE):
-                rec.log(entity, rr.Points2D([[x, y]], radii=0.6 if c != FOOD_STYLE else 0.3, class_ids=c.id,
-                                            show_labels=False), static=True)
-            elif c == HEADING:  # on a robot, as in the arena
-                rec.log(f"{entity}/robot", rr.Points2D([[x, y]], radii=0.6, class_ids=EVALUATING.id,
-                                                       show_labels=False, draw_order=30.0), static=True)
-                rec.log(entity, rr.LineStrips2D([[[x, y], [x + 0.6, y]]], class_ids=c.id, radii=-0.75,
-                                                show_labels=False, draw_order=31.0), static=True)
-            elif c in (DELIVERED_STYLE, LOST_STYLE):
-                length = 2.4 if c == DELIVERED_STYLE else 1.2
-                rec.log(entity, rr.Arrows2D(origins=[[x - 1.2, y]], vectors=[[length, 0.0]], class_ids=c.id,
-                                            radii=-1.5, show_labels=False), static=True)
-            else:
-                rec.log(entity, rr.LineStrips2D([[[x - 1.2, y], [x + 1.2, y]]], class_ids=c.id, radii=-1.5,
-                                                show_labels=False), static=True)
-            rec.log(f"{entity}/name", rr.Points2D([[x, y + 0.4]], radii=0.0, labels=c.label, show_labels=True,
-                                                  colors=LEGEND_TEXT_RGBA), static=True)
+            for path, swatch in _swatch(c, x, y):
+                self._rec.log(f"{entity}{path}", swatch, static=True)
+            name = rr.Points2D([[x, y + 0.4]], radii=0.0, labels=c.label, show_labels=True,
+                               colors=LEGEND_TEXT_RGBA)
+            self._rec.log(f"{entity}/name", name, static=True)
 
     def _record(self, tick: int, positions: np.ndarray, angles: np.ndarray, listening: np.ndarray,
                 food: np.ndarray | None, obstacle_rays: np.ndarray | None,
                 food_rays: np.ndarray | None) -> None:
-        k, m = self._rows, self.mirror
+        k = self._rows
         self._ticks[k] = tick
         self._pos[k] = positions
-        self._pos[k, :, 1] = m - self._pos[k, :, 1]
         self._ang[k] = angles
         self._rows = k + 1
         if self._last_listening is None or (listening != self._last_listening).any():
@@ -524,7 +628,7 @@ class Recording:
             self._class_rows.append(np.where(self._last_listening, LISTENING.id, EVALUATING.id)
                                     .astype(np.uint16))
         if food is not None:
-            self._record_food(tick, y_up(np.asarray(food).reshape(-1, 2), m))
+            self._record_food(tick, np.array(food, dtype=np.float32).reshape(-1, 2))
         self._mark_pending(tick)
         for entity, pairs in ((DELIVERED, self._delivered), (LOST, self._lost)):
             codes = np.flatnonzero(pairs)
@@ -533,12 +637,16 @@ class Recording:
         if self.record_rays and (obstacle_rays is not None or food_rays is not None):
             self._ray_ticks.append(tick)
             for entity, act in ((OBSTACLE_RAYS, obstacle_rays), (FOOD_RAYS, food_rays)):
-                self._ray_rows[entity].append(np.zeros((0, 2, 2), dtype=np.float32) if act is None else y_up(
-                    ray_segments(np.asarray(positions), np.asarray(angles), np.asarray(act),
-                                 self.robot_radius, self.sensor_range, self.ray_layout)
-                    .reshape(-1, 2, 2), m))
+                self._ray_rows[entity].append(np.zeros((0, 2, 2), dtype=np.float32) if act is None else
+                                              self._rays(positions, angles, act))
         if self._rows == self.chunk_rows or time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush(fitness=len(self._fitness) >= 8 * self.n_robots)
+
+    def _rays(self, positions: np.ndarray, angles: np.ndarray, activations: np.ndarray) -> np.ndarray:
+        """(N * 8, 2, 2) float32 ray segments of one recorded tick."""
+        segments = ray_segments(np.asarray(positions), np.asarray(angles), np.asarray(activations),
+                                self.robot_radius, self.sensor_range, self.ray_layout)
+        return segments.reshape(-1, 2, 2).astype(np.float32)
 
     def _record_food(self, tick: int, food: np.ndarray) -> None:
         raw = food.tobytes()
@@ -558,21 +666,21 @@ class Recording:
                 self._food_rows[g] = ([], [])
                 self._rec.log(food_entity(g), rr.Points2D.from_fields(
                     radii=[self.food_radius], class_ids=[FOOD_STYLE.id], show_labels=False,
-                    draw_order=[20.0]), static=True)
+                    draw_order=[FOOD_STYLE.order]), static=True)
             ticks, rows = self._food_rows[g]
             ticks.append(tick)
             rows.append(food[g * FOOD_GROUP:(g + 1) * FOOD_GROUP])
 
-    def _flush(self, *, fitness: bool) -> None:
-        """Send everything buffered, one chunk per entity (per-robot fitness only when asked)."""
+    def _flush(self, *, fitness: bool, bars: bool = False) -> None:
+        """Send everything buffered, one chunk per entity (per-robot fitness only when asked; the bar
+        charts when asked or when the generations grew by BARS_GROWTH)."""
         rec, n, k = self._rec, self.n_robots, self._rows
         if k:
             ticks, pos = self._ticks[:k].copy(), self._pos[:k]
             index = [rr.TimeColumn(TICK, sequence=ticks)]
             points = rr.Points2D.columns(positions=pos.reshape(-1, 2)).partition(np.full(k, n))
             rec.send_columns(ROBOTS, indexes=index, columns=points)
-            # angles in the y-up frame are mirrored: -angle
-            headings = heading_segments(pos, -self._ang[:k], self.robot_radius).reshape(-1, 2, 2)
+            headings = heading_segments(pos, self._ang[:k], self.robot_radius).reshape(-1, 2, 2)
             rec.send_columns(HEADINGS, indexes=index, columns=rr.LineStrips2D.columns(
                 strips=strips_array(headings)).partition(np.full(k, n)))
             if self._prev_pos is None:  # the very first recorded tick has no trail segment
@@ -619,8 +727,20 @@ class Recording:
             for robot in np.unique(rows[:, 0]).astype(int).tolist():
                 self._send_scalars(robot_fitness_entity(robot), rows[rows[:, 0] == robot, 1:])
             self._fitness = []
+        if bars or len(self._bars) >= max(8, BARS_GROWTH * self._bars_logged):
+            self._send_bars()
         self._wait(0.0)  # start writing to the sinks now; do not wait
         self._last_flush = time.monotonic()
+
+    def _send_bars(self) -> None:
+        """The fitness bar charts of every generation so far, static (the newest replaces the others)."""
+        if len(self._bars) == self._bars_logged:
+            return
+        generations = np.array(sorted(self._bars))
+        values = np.array([self._bars[g] for g in generations.tolist()], dtype=np.float64)
+        for entity, chart in bar_charts(generations, values):
+            self._rec.log(entity, chart, static=True)
+        self._bars_logged = len(generations)
 
     def _send_scalars(self, entity: str, rows: np.ndarray) -> None:
         """Rows of (generation, tick, value, ...) as a scalar series (one or more values a row) on both
@@ -632,6 +752,36 @@ class Recording:
         if values.shape[1] > 1:
             columns = columns.partition(np.full(len(values), values.shape[1]))
         self._rec.send_columns(entity, indexes=indexes, columns=columns)
+
+
+def _swatch(c: Style, x: float, y: float) -> list[tuple[str, rr.AsComponents]]:
+    """What the legend draws for class ``c`` at (x, y), as the arena draws it (a robot of LEGEND_ROBOT):
+    (entity path under the class's legend entity, archetype) pairs."""
+    fields = {"class_ids": c.id, "show_labels": False, "draw_order": c.order}
+    if c in (EVALUATING, LISTENING, FOOD_STYLE):
+        return [("", rr.Points2D([[x, y]], radii=LEGEND_ROBOT if c != FOOD_STYLE else 0.3, **fields))]
+    if c == HEADING:  # on a robot, as in the arena
+        robot = rr.Points2D([[x, y]], radii=LEGEND_ROBOT, class_ids=EVALUATING.id, show_labels=False,
+                            draw_order=EVALUATING.order)
+        return [("/robot", robot), ("", rr.LineStrips2D([[[x, y], [x + LEGEND_ROBOT, y]]], radii=c.width,
+                                                          **fields))]
+    if c in (DELIVERED_STYLE, LOST_STYLE):
+        length = 2.4 if c == DELIVERED_STYLE else 1.2
+        return [("", rr.Arrows2D(origins=[[x - 1.2, y]], vectors=[[length, 0.0]],
+                                 radii=line_radius(c, LEGEND_ROBOT), **fields))]
+    return [("", rr.LineStrips2D([[[x - 1.2, y], [x + 1.2, y]]], radii=min(c.width, -1.5), **fields))]
+
+
+def line_radius(style: Style, robot_radius: float) -> float | None:
+    """The radius rerun draws ``style``'s lines with (its width in robot radii scaled, UI points as they
+    are)."""
+    return style.width * robot_radius if style.width is not None and style.width > 0 else style.width
+
+
+def _drawn_as(style: Style, robot_radius: float) -> dict:
+    """The static fields of an entity drawn as ``style``: its class, line radius and draw order, no labels."""
+    return {"class_ids": [style.id], "radii": [line_radius(style, robot_radius)], "show_labels": False,
+            "draw_order": [style.order]}
 
 
 class _Arrows:
@@ -675,7 +825,7 @@ def open_recording(run, world, config_toml: str, walls, out: Path) -> Recording:
                      robot_radius=world.robot_radius, food_radius=world.food_radius,
                      n_robots=run.robots, every=run.record_every, record_rays=run.record_rays,
                      sensor_range=world.sensor_range, ray_layout=world.ray_layout,
-                     live=run.record_live)
+                     live=run.record_live, food=tasks.task(run.task).food)
 
 
 def write_notice(path: Path, application_id: str, recording_id: str, text: str) -> None:

@@ -3,9 +3,9 @@
 Uses ``rerun.chunk.RrdReader(...).stream()`` (rerun-sdk 0.41), which also reads a file
 without footer, such as one left by a killed process (all chunks flushed before the kill).
 
-Arena geometry is stored y-up for the viewer (y' = mirror - y, see ``rrd_writer``): ``points``
-and ``column`` return it as stored; ``robot_positions`` and ``food_at`` return the run's own
-coordinates.
+Arena geometry is stored in the run's own coordinates (the viewer turns the ``arena`` entity over,
+see ``rrd_writer``). ``busiest_tick`` is the tick ``swarmevo view`` opens at; ``read_blueprint`` reads
+the default blueprint written with the recording (e.g. its time panel).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 from rerun.chunk import RrdReader
 
 from analysis.live import rrd_writer as R
@@ -51,15 +52,10 @@ class Rrd:
         col = self.column(entity, component, timeline)
         return col.times, [_vec2(row) for row in col.rows]
 
-    @property
-    def mirror(self) -> float:
-        """The arena's y_min + y_max: a point (x, y) of the run is stored as (x, mirror - y)."""
-        return R.mirror_of(np.array(self.static[R.WALLS]["LineStrips2D:strips"], dtype=np.float64))
-
     def robot_positions(self) -> tuple[np.ndarray, np.ndarray]:
-        """Recorded ticks and robot positions (T, N, 2), in the run's coordinates."""
+        """Recorded ticks and robot positions (T, N, 2)."""
         ticks, rows = self.points(R.ROBOTS)
-        return ticks, R.y_up(np.stack(rows), self.mirror) if rows else np.zeros((0, 0, 2))
+        return ticks, np.stack(rows) if rows else np.zeros((0, 0, 2))
 
     def scalars(self, entity: str, timeline: str = R.GENERATION) -> tuple[np.ndarray, np.ndarray]:
         """A scalar series: times and values."""
@@ -83,11 +79,21 @@ class Rrd:
             i = np.searchsorted(times, tick, side="right") - 1
             if i >= 0:
                 parts.append(rows[i])
-        return R.y_up(np.concatenate(parts), self.mirror) if parts else np.zeros((0, 2))
+        return np.concatenate(parts) if parts else np.zeros((0, 2))
 
     def config_text(self) -> str:
         """The configuration document as logged."""
         return self.static[R.CONFIG]["TextDocument:text"][0]
+
+    def bars(self, entity: str) -> tuple[np.ndarray, np.ndarray]:
+        """A static bar chart: its abscissa (bar centres) and values."""
+        chart = self.static[entity]
+        return _tensor(chart["BarChart:abscissa"][0]), _tensor(chart["BarChart:values"][0])
+
+
+def _tensor(data: dict) -> np.ndarray:
+    """A 1-D tensor as ``as_py`` gives it (a shape and a buffer) as a float array."""
+    return np.array(data["buffer"], dtype=np.float64)
 
 
 def _vec2(row: pa.Scalar) -> np.ndarray:
@@ -99,7 +105,49 @@ def read(path: Path) -> Rrd:
     """Load the first recording store of an .rrd file."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="RRD file has no footer")
-        chunks = RrdReader(path).stream().to_chunks()
+        return _gather(RrdReader(path).stream().to_chunks())
+
+
+def read_blueprint(path: Path) -> Rrd:
+    """Load the first blueprint store of an .rrd file (the default blueprint a Recording writes with it):
+    e.g. ``static["time_panel"]["TimePanelBlueprint:play_state"]``."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        reader = RrdReader(path)
+        return _gather(reader.stream(store=reader.blueprints()[0]).to_chunks())
+
+
+def busiest_tick(path: Path) -> int | None:
+    """The recorded tick that shows the most genome transfers, among those that show a lost one if any
+    does (earliest of equals); None if no transfer is drawn at all. Read with rerun's reader, keeping
+    the transfer entities only."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        entities = [f"/{R.DELIVERED}", f"/{R.LOST}"]
+        stream = RrdReader(path).stream().filter(content=entities, has_timeline=R.TICK)
+        counts: dict[str, dict[int, int]] = {R.DELIVERED: {}, R.LOST: {}}
+        for chunk in stream:
+            batch = chunk.to_record_batch()
+            if "Arrows2D:vectors" not in batch.schema.names:
+                continue
+            ticks = batch.column(R.TICK).to_numpy(zero_copy_only=False).tolist()
+            sizes = pc.list_value_length(batch.column("Arrows2D:vectors")).fill_null(0).to_pylist()
+            counts[chunk.entity_path.lstrip("/")].update(zip(ticks, sizes, strict=True))
+    return opening_tick(counts[R.DELIVERED], counts[R.LOST])
+
+
+def opening_tick(delivered: dict[int, int], lost: dict[int, int]) -> int | None:
+    """The tick with the most arrows among those with a lost one if any, else among all; earliest first.
+    ``delivered`` and ``lost``: arrows per tick (the latest row of each tick)."""
+    ticks = set(delivered) | set(lost)
+    total = {t: delivered.get(t, 0) + lost.get(t, 0) for t in ticks}
+    if not any(total.values()):
+        return None
+    return min(ticks, key=lambda t: (-min(lost.get(t, 0), 1), -total[t], t))
+
+
+def _gather(chunks: list) -> Rrd:
+    """Static components and temporal component rows per entity, from a store's chunks."""
     static: dict[str, dict[str, list]] = {}
     parts: dict[tuple[str, str, str], list[tuple[np.ndarray, pa.Array]]] = {}
     for chunk in chunks:
