@@ -1,11 +1,15 @@
 """``swarmevo view RUN_DIR [--web]``: open a run's recording in the rerun viewer.
 
 Uses the ``rerun`` executable shipped with rerun-sdk. ``--web`` serves the web viewer over HTTP
-instead of opening a native window: a ``rerun --serve-web`` server (page on ``--port``, data
-over gRPC on ``--data-port``, both on ``--bind``, 127.0.0.1 unless asked) to which the
-recording is then pushed. The server is fed this way, not given the file, because
-``rerun FILE --web-viewer`` keeps a core busy once the file is read (rerun 0.41); fed by a
-client it idles.
+instead of opening a native window: a ``rerun --serve-web`` server (data over gRPC on ``--data-port``,
+its own page on a spare port, both on ``--bind``, 127.0.0.1 unless asked) to which the recording is then
+pushed, and on ``--port`` that page passed through ``viewer_page.PageServer``. The server is fed this
+way, not given the file, because ``rerun FILE --web-viewer`` keeps a core busy once the file is read
+(rerun 0.41); fed by a client it idles.
+
+The recording opens paused (its blueprint says so) at its busiest tick
+(``analysis.offline.rrd_reader.busiest_tick``): the web page, or the native viewer over gRPC, is told
+where to put the time cursor (``viewer_page``), since a blueprint cannot say it in rerun 0.41.
 
 The recording is first read with rerun's own reader (``analysis.offline.check.recording_state``): an
 empty or foreign file is refused (exit 2, one line naming it and what is wrong). A damaged one
@@ -26,13 +30,16 @@ import sys
 import tempfile
 import time
 import urllib.parse
+import webbrowser
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
 from analysis.live import rrd_writer
+from analysis.offline import rrd_reader
 from analysis.offline.check import RecordingState, recording_state
 from analysis.rundir import RECORDING
+from swarmevo import viewer_page
 
 WEB_PORT, DATA_PORT, BIND = 9090, 9876, "127.0.0.1"
 SERVER_START_S = 30.0
@@ -63,11 +70,12 @@ def viewer_command(rerun: Path, recording: Path, *, bind: str = BIND, data_port:
     return [str(rerun), *_files(recording, notice), "--bind", bind, "--port", str(data_port)]
 
 
-def server_command(rerun: Path, *, bind: str = BIND, port: int = WEB_PORT, data_port: int = DATA_PORT,
-                   open_browser: bool = True) -> list[str]:
-    """The web viewer server: the page on bind:port, the data on bind:data_port."""
-    return [str(rerun), "--web-viewer" if open_browser else "--serve-web", "--bind", bind,
-            "--port", str(data_port), "--web-viewer-port", str(port)]
+def server_command(rerun: Path, *, bind: str = BIND, port: int = WEB_PORT,
+                   data_port: int = DATA_PORT) -> list[str]:
+    """The web viewer server: its page on bind:port (passed through on ``--port``), the data on
+    bind:data_port. It never opens a browser itself: that would open its own page."""
+    return [str(rerun), "--serve-web", "--bind", bind, "--port", str(data_port),
+            "--web-viewer-port", str(port)]
 
 
 def push_command(rerun: Path, recording: Path, *, bind: str = BIND, data_port: int = DATA_PORT,
@@ -92,12 +100,38 @@ def notice_text(recording: Path, state: RecordingState) -> str:
     ))
 
 
+def connect_host(bind: str) -> str:
+    """The address to reach a server listening on ``bind`` (loopback for every interface), URL-ready."""
+    host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
+    return f"[{host}]" if ":" in host else host
+
+
+def data_url(bind: str, data_port: int) -> str:
+    """The rerun gRPC address of the recording (the server's, or the native viewer's own)."""
+    return f"rerun+http://{connect_host(bind)}:{data_port}/proxy"
+
+
 def page_url(bind: str, port: int, data_port: int) -> str:
     """The address to open in a browser: the page, told where the data is."""
-    host = "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
-    host = f"[{host}]" if ":" in host else host
-    data = urllib.parse.quote(f"rerun+http://{host}:{data_port}/proxy", safe="")
-    return f"http://{host}:{port}/?url={data}"
+    data = urllib.parse.quote(data_url(bind, data_port), safe="")
+    return f"http://{connect_host(bind)}:{port}/?url={data}"
+
+
+def opening_tick(recording: Path) -> int | None:
+    """Where the viewer opens: the recording's busiest tick, or None (no transfer in it, or it cannot be
+    read whole, as a damaged one: it then opens paused at its first tick)."""
+    try:
+        return rrd_reader.busiest_tick(recording)
+    except (OSError, RuntimeError, ValueError):
+        return None
+
+
+def free_port(bind: str) -> int:
+    """A port nothing listens on at ``bind``, for the web viewer's own page."""
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((bind, 0))
+        return s.getsockname()[1]
 
 
 def port_problem(bind: str, port: int) -> str | None:
@@ -177,6 +211,7 @@ def main(argv: list[str]) -> int:
               file=sys.stderr)
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _interrupt)
+    tick = opening_tick(recording)
     with tempfile.TemporaryDirectory() as tmp:  # the notice lives as long as the viewer may read it
         notice = None
         if state.damage:
@@ -184,21 +219,36 @@ def main(argv: list[str]) -> int:
             rrd_writer.write_notice(notice, state.application_id, state.recording_id,
                                     notice_text(recording, state))
         if not args.web:
-            return _until_stopped(subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
-                                                                  data_port=args.data_port, notice=notice)))
+            viewer = subprocess.Popen(viewer_command(rerun, recording, bind=args.bind,
+                                                     data_port=args.data_port, notice=notice))
+            return _until_stopped(viewer, lambda: _seek_native(viewer, args, tick))
+        return _serve_web(args, rerun, recording, notice, tick)
+
+
+def _serve_web(args: argparse.Namespace, rerun: Path, recording: Path, notice: Path | None,
+               tick: int | None) -> int:
+    """The web viewer server fed with the recording, its page on --port, until stopped."""
+    inner = free_port(args.bind)
+    page = viewer_page.PageServer(args.bind, args.port, f"http://{connect_host(args.bind)}:{inner}",
+                                  viewer_page.seek_script(tick) if tick is not None else "").start()
+    try:
         with tempfile.TemporaryFile("w+") as log:  # the server's log, read only if it fails to start
-            server = subprocess.Popen(server_command(rerun, bind=args.bind, port=args.port,
-                                                     data_port=args.data_port,
-                                                     open_browser=not args.no_browser),
+            server = subprocess.Popen(server_command(rerun, bind=args.bind, port=inner,
+                                                     data_port=args.data_port),
                                       stdout=subprocess.DEVNULL, stderr=log)
-            return _until_stopped(server, lambda: _feed(server, log, args, rerun, recording, notice))
+            return _until_stopped(server, lambda: _feed(server, log, args, rerun, recording, notice,
+                                                        tick, inner))
+    finally:
+        page.stop()
 
 
 def _feed(server: subprocess.Popen, log: IO[str], args: argparse.Namespace, rerun: Path,
-          recording: Path, notice: Path | None = None) -> bool:
-    """Wait for the server, push the recording into it; False (with a message) if either fails."""
+          recording: Path, notice: Path | None = None, tick: int | None = None,
+          inner: int | None = None) -> bool:
+    """Wait for the server (its gRPC port and, if given, its own page's port ``inner``), push the recording
+    into it, open a browser unless asked not to; False (with a message) if the server or the push fails."""
     deadline = time.monotonic() + SERVER_START_S
-    while not listening(args.bind, args.data_port):
+    while not all(listening(args.bind, port) for port in (args.data_port, inner) if port is not None):
         if server.poll() is not None or time.monotonic() > deadline:
             log.seek(0)
             lines = log.read().strip().splitlines()
@@ -212,8 +262,25 @@ def _feed(server: subprocess.Popen, log: IO[str], args: argparse.Namespace, reru
         print(f"swarmevo view: could not send {recording} to the server: {pushed.stderr.strip()}",
               file=sys.stderr)
         return False
-    print(f"swarmevo view: {recording} at {page_url(args.bind, args.port, args.data_port)} (Ctrl-C stops)",
-          flush=True)
+    url = page_url(args.bind, args.port, args.data_port)
+    print(f"swarmevo view: {recording} at {url} ({_opens(tick)}; Ctrl-C stops)", flush=True)
+    if not args.no_browser:
+        webbrowser.open(url)
+    return True
+
+
+def _opens(tick: int | None) -> str:
+    return "paused" if tick is None else f"paused at tick {tick}, the busiest"
+
+
+def _seek_native(viewer: subprocess.Popen, args: argparse.Namespace, tick: int | None) -> bool:
+    """Put the native viewer's cursor at ``tick``; a failure only warns (the viewer still shows the run)."""
+    if tick is None:
+        return True
+    why = viewer_page.seek_native(data_url(args.bind, args.data_port), tick, lambda: viewer.poll() is None,
+                                  SERVER_START_S)
+    if why is not None and viewer.poll() is None:
+        print(f"swarmevo view: warning: could not open the viewer at tick {tick}: {why}", file=sys.stderr)
     return True
 
 
