@@ -1,18 +1,20 @@
 """The recording as a person sees it: a run served by ``swarmevo view --web``, opened in headless
-Chromium, screenshotted, and checked on its pixels.
+Chromium, screenshotted, and checked on its pixels (``tests/screen_checks.py``).
 
-    python -m tests.browser_check --out shots/          # the small check run (as tests/test_browser.py)
+    python -m tests.browser_check --out shots/          # the small check runs (as tests/test_browser.py)
     python -m tests.browser_check --docs docs/img/      # the README's screenshot, of a default-sized run
 
 Chromium is driven over the DevTools protocol on a pipe (``--remote-debugging-pipe``: JSON
 messages ending in a NUL byte on file descriptors 3 and 4), with the standard library only. Its
 WebGL is software-rendered (SwiftShader), so the viewer takes tens of seconds to draw: the
-screenshots are polled until the arena, the robots and the F_s plot are drawn (or a cap passes).
+screenshots are polled until every check passes twice in a row (or a cap passes).
 
-What is checked, on the arena found by its wall colour (the arena's bounding walls are its
-longest lines): its aspect ratio; the interior walls where a y-up drawing puts them (one hangs
-from the bottom boundary); blue and orange robot pixels; red (lost genome) pixels; and F_s-coloured
-pixels in the plot right of the arena.
+What is checked, against what the recording holds at the tick the viewer opens at: the screenshot
+(``screen_checks.inspect``: the arena right way up, the robots in place at their radius touching but not
+covering the wall, arrows under the robots with heads, lost arrows, F_s bars by generation from 0, the
+task's legend); the viewer's own state, read in the page (paused, at the busiest tick); and, with
+``gestures``, that scroll pans, Ctrl+scroll zooms and Ctrl+K "Reset to default blueprint" brings a lost
+arena back, as the "how to read" note says.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+import tomllib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +42,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.live import rrd_writer as R  # noqa: E402
-from world.arena import INTERIOR_WALLS  # noqa: E402
+from analysis.offline import rrd_reader as rrd  # noqa: E402
+from swarmevo import viewer_page  # noqa: E402
+from tests.screen_checks import Arena, Expected, Seen, find_arena, inspect  # noqa: E402
 
 CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                   "--ignore-gpu-blocklist", "--no-first-run", "--disable-background-networking",
@@ -47,9 +52,9 @@ CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--use-angle=swiftshader", "
 SIZE = (1600, 900)
 RENDER_CAP_S = 240.0
 """Longest wait for the software-rendered viewer (it takes 35-45 s on an idle 2-core machine)."""
-POLL_S = 3.0
-TOLERANCE = 40
-"""Largest difference per channel between a pixel and a colour that counts as that colour."""
+POLL_S = 2.0
+GESTURE_CAP_S = 30.0
+"""Longest wait for the view to answer one gesture."""
 
 CHECK_RUN = {  # a small, dense swarm with loss: transfers (and losses) in every recorded window
     "run": {"mode": "inline", "robots": 20, "steps": 3000, "seed": 3, "record_every": 25},
@@ -57,7 +62,16 @@ CHECK_RUN = {  # a small, dense swarm with loss: transfers (and losses) in every
     "robot": {"evaluation_ticks": 300, "evaluation_jitter": 50, "listening_ticks": 100},
     "comms": {"loss": 0.25},
 }
+NAV_RUN = {  # the same swarm on the navigation task: no food, in the arena or in the legend
+    "run": {"mode": "inline", "task": "navigation", "robots": 20, "steps": 1500, "seed": 3,
+            "record_every": 25},
+    "world": {"width": 600.0, "height": 400.0},
+    "robot": {"evaluation_ticks": 300, "evaluation_jitter": 50, "listening_ticks": 100},
+    "comms": {"loss": 0.25},
+}
 DOCS_RUN = {"run": {"mode": "inline", "steps": 60_000, "seed": 1}, "comms": {"loss": 0.25}}
+RUNS = ((CHECK_RUN, "viewer.png", True), (NAV_RUN, "viewer-navigation.png", False))
+"""What the browser check looks at: the run, its screenshot's name, and whether to try the gestures."""
 
 
 def find_chromium() -> str | None:
@@ -125,6 +139,35 @@ class Chromium:
     def screenshot(self) -> bytes:
         return base64.b64decode(self.call("Page.captureScreenshot", session=True, format="png")["data"])
 
+    def evaluate(self, expression: str) -> object:
+        """The value of a JavaScript expression in the page."""
+        return self.call("Runtime.evaluate", session=True, expression=expression,
+                         returnByValue=True)["result"].get("value")
+
+    def mouse(self, kind: str, x: int, y: int, **params: object) -> None:
+        self.call("Input.dispatchMouseEvent", session=True, type=kind, x=x, y=y, **params)
+
+    def wheel(self, x: int, y: int, dy: int, ctrl: bool = False) -> None:
+        """Scroll by ``dy`` pixels (down if positive) at (x, y), holding Ctrl if asked."""
+        self.mouse("mouseWheel", x, y, deltaX=0, deltaY=dy, modifiers=2 if ctrl else 0)
+
+    def command(self, name: str) -> None:
+        """Run a command of rerun's command palette: Ctrl+K, its name, Enter."""
+        self.key("k", "KeyK", 75, "k", ctrl=True)
+        time.sleep(2.0)  # the software-rendered viewer draws a frame in 0.5-2 s
+        for character in name:
+            self.call("Input.insertText", session=True, text=character)
+            time.sleep(0.03)
+        time.sleep(2.0)
+        self.key("Enter", "Enter", 13, "\r")
+
+    def key(self, key: str, code: str, virtual: int, text: str, ctrl: bool = False) -> None:
+        """Press and release one key."""
+        for kind in ("keyDown", "keyUp"):
+            self.call("Input.dispatchKeyEvent", session=True, type=kind, key=key, code=code,
+                      windowsVirtualKeyCode=virtual, modifiers=2 if ctrl else 0,
+                      **({"text": text} if kind == "keyDown" else {}))
+
     def close(self) -> None:
         try:
             os.killpg(self.proc.pid, signal.SIGKILL)
@@ -143,86 +186,19 @@ def pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
-def near(img: np.ndarray, rgba: int, tolerance: int = TOLERANCE) -> np.ndarray:
-    """Mask of the pixels within ``tolerance`` per channel of the colour 0xRRGGBBAA."""
-    rgb = np.array([(rgba >> 24) & 255, (rgba >> 16) & 255, (rgba >> 8) & 255], dtype=np.int16)
-    return (np.abs(img.astype(np.int16) - rgb) <= tolerance).all(axis=2)
-
-
-@dataclass
-class Seen:
-    """What one screenshot shows: the arena's rectangle on screen and the check results."""
-
-    arena: tuple[int, int, int, int] | None = None  # left, top, right, bottom
-    checks: dict[str, tuple[bool, str]] = field(default_factory=dict)
-
-    @property
-    def ok(self) -> bool:
-        return bool(self.checks) and all(ok for ok, _ in self.checks.values())
-
-    def report(self) -> str:
-        return "\n".join(f"{'ok  ' if ok else 'FAIL'} {name}: {why}"
-                         for name, (ok, why) in self.checks.items())
-
-
-def find_arena(img: np.ndarray) -> tuple[int, int, int, int] | None:
-    """The rectangle of the arena's boundary walls: the rows and columns with the longest wall-coloured
-    runs in the left part of the screen (the arena view), or None if none is drawn yet."""
-    h, w = img.shape[:2]
-    mask = near(img, R.WALL.rgba, 24)[:, : int(0.7 * w)]
-    rows, cols = mask.sum(axis=1), mask.sum(axis=0)
-    if rows.max(initial=0) < 100 or cols.max(initial=0) < 60:
-        return None
-    long_rows = np.flatnonzero(rows >= 0.8 * rows.max())
-    long_cols = np.flatnonzero(cols >= 0.8 * cols.max())
-    return int(long_cols.min()), int(long_rows.min()), int(long_cols.max()), int(long_rows.max())
-
-
-def inspect(img: np.ndarray, arena_size: tuple[float, float], lost_expected: bool) -> Seen:
-    """Check one screenshot of the default blueprint of a recording of an arena of ``arena_size``."""
-    seen = Seen(find_arena(img))
-    if seen.arena is None:
-        seen.checks["arena"] = (False, "no wall-coloured rectangle on screen")
-        return seen
-    left, top, right, bottom = seen.arena
-    aw, ah = right - left, bottom - top
-    ratio, want = aw / max(ah, 1), arena_size[0] / arena_size[1]
-    seen.checks["arena"] = (abs(ratio / want - 1) < 0.05 and aw > 300,
-                            f"{aw} x {ah} px at ({left}, {top}), aspect {ratio:.3f} (arena {want:.3f})")
-    walls = near(img, R.WALL.rgba, 24)
-
-    def wall_share(x: float, y0: float, y1: float) -> float:
-        """Share of rows between heights y0 < y1 (fractions of the arena, y up) with wall at x."""
-        col = int(round(left + x * aw))
-        r0, r1 = int(round(bottom - y1 * ah)), int(round(bottom - y0 * ah))
-        return float(walls[r0:r1, col - 2:col + 3].any(axis=1).mean()) if r1 > r0 else 0.0
-
-    for x0, y0, x1, y1 in INTERIOR_WALLS:
-        if x0 != x1:
-            continue  # vertical interior walls tell up from down
-        lo, hi = min(y0, y1), max(y0, y1)
-        up = wall_share(x0, lo + 0.03, hi - 0.03)
-        down = wall_share(x0, 1 - hi + 0.03, 1 - lo - 0.03)
-        distinct = (1 - hi, 1 - lo) != (lo, hi) and (hi <= 1 - hi or lo >= 1 - lo)
-        seen.checks[f"wall x={x0:g} y={lo:g}..{hi:g} drawn y-up"] = (
-            up > 0.7 and (not distinct or down < 0.3),
-            f"wall at {100 * up:.0f}% of its y-up place" + (f", {100 * down:.0f}% of its y-down place"
-                                                             if distinct else ""))
-    inside = np.zeros(img.shape[:2], dtype=bool)
-    inside[top + 3:bottom - 2, left + 3:right - 2] = True
-    for name, style, least in (("evaluating (blue) robots", R.EVALUATING, 20),
-                               ("listening (orange) robots", R.LISTENING, 20),
-                               ("lost (red) transfers", R.LOST_STYLE, 4 if lost_expected else None)):
-        count = int((near(img, style.rgba) & inside).sum())
-        if least is None:
-            seen.checks[name] = (count == 0, f"{count} px (no loss in the run)")
-        else:
-            seen.checks[name] = (count >= least, f"{count} px (at least {least})")
-    plot = np.zeros(img.shape[:2], dtype=bool)
-    plot[: img.shape[0] // 3, right + 10:] = True
-    count = int((near(img, R.SWARM_RGBA) & plot).sum())
-    seen.checks["F_s plot drawn"] = (count >= 40, f"{count} F_s-coloured px right of the arena, top third")
-    return seen
+def expected(run_dir: Path) -> Expected:
+    """What the run's recording holds at its busiest tick, where ``swarmevo view`` opens it."""
+    config = tomllib.loads((run_dir / "config.toml").read_text())
+    world, recording = config["world"], run_dir / "recording.rrd"
+    tick = rrd.busiest_tick(recording)
+    rec = rrd.read(recording)
+    ticks, positions = rec.robot_positions()
+    at = int(np.searchsorted(ticks, tick if tick is not None else ticks[0]))
+    lost_ticks, lost = rec.points(R.LOST, "Arrows2D:vectors")
+    latest = int(np.searchsorted(lost_ticks, ticks[at], side="right")) - 1
+    return Expected(arena=(float(world["width"]), float(world["height"])), robots=positions[at],
+                    radius=float(world["robot_radius"]), lost=latest >= 0 and len(lost[latest]) > 0,
+                    food=config["run"]["task"] == "foraging", fitness=rec.bars(R.SWARM_BARS)[1], tick=tick)
 
 
 def free_port() -> int:
@@ -256,10 +232,77 @@ class Served:
                 self.proc.wait(timeout=15)
 
 
-def look(chromium: str, url: str, arena_size: tuple[float, float], lost_expected: bool,
-         cap_s: float = RENDER_CAP_S) -> tuple[bytes, Seen, float]:
+def viewer_state(browser: Chromium) -> list[tuple[str, int, int]]:
+    """(timeline, time, play state) of each recording, as the viewer in the page says
+    (``window._handle.viewer_state()``, rerun's viewer-control GetState)."""
+    state = browser.evaluate("window._handle ? Array.from(window._handle.viewer_state()) : []")
+    return viewer_page.cursors(bytes(state))
+
+
+def check_state(browser: Chromium, exp: Expected) -> tuple[bool, str]:
+    """The viewer opened paused at the busiest tick (what pixels cannot show: paused)."""
+    cursors = viewer_state(browser)
+    want = (R.TICK, exp.tick if exp.tick is not None else 0, viewer_page.PAUSED)
+    return cursors == [want], f"cursor, play state {cursors} (want {[want]}: paused at the busiest tick)"
+
+
+def settle(browser: Chromium, until: Callable[[Arena | None], bool], cap_s: float = GESTURE_CAP_S,
+           ) -> Arena | None:
+    """Screenshots until ``until`` holds for the arena found on one, or ``cap_s`` passes; the last arena."""
+    end, arena = time.monotonic() + cap_s, None
+    while time.monotonic() < end:
+        time.sleep(1.0)
+        arena = find_arena(pixels(browser.screenshot()))
+        if until(arena):
+            break
+    return arena
+
+
+def width(arena: Arena | None) -> int | None:
+    return None if arena is None else arena.inner[2] - arena.inner[0]
+
+
+def gestures(browser: Chromium, home: Arena) -> dict[str, tuple[bool, str]]:
+    """What the "how to read" note says of moving about, done on the arena view: scroll pans, Ctrl+scroll
+    zooms, and once a big scroll has lost the arena, Ctrl+K "Reset to default blueprint" brings it back."""
+    left, top, right, bottom = home.inner
+    x, y, wide = (left + right) // 2, (top + bottom) // 2, width(home)
+    browser.mouse("mouseMoved", x, y)
+    browser.wheel(x, y, 50)  # the whole arena stays on screen
+    panned = settle(browser, lambda a: a is not None and a.inner != home.inner)
+    pans = panned is not None and panned.inner != home.inner and abs(width(panned) / wide - 1) < 0.02
+
+    def zoomed(a: Arena | None) -> bool:  # by a tenth at least
+        return a is not None and abs(width(a) / wide - 1) > 0.1
+
+    def at_home(a: Arena | None) -> bool:
+        return a is not None and np.abs(np.subtract(a.inner, home.inner)).max() <= 3
+
+    browser.wheel(x, y, 60, ctrl=True)  # out
+    zoom = settle(browser, zoomed)
+    browser.wheel(x, y, 6000)
+    lost = settle(browser, lambda a: a is None)
+    for _ in range(2):  # once more if the palette missed a key
+        browser.command("Reset to default blueprint")
+        back = settle(browser, at_home, GESTURE_CAP_S / 2)
+        if at_home(back):
+            break
+    home_again = at_home(back)
+    return {
+        "scroll pans": (pans, f"arena at {None if panned is None else panned.inner}, from {home.inner}"),
+        "Ctrl+scroll zooms": (zoomed(zoom), f"arena {width(zoom)} px wide, from {wide}"),
+        "Ctrl+K, Reset to default blueprint, brings a lost arena back": (
+            lost is None and home_again,
+            f"lost: {lost is None}; after the reset at {None if back is None else back.inner},"
+            f" from {home.inner}"),
+    }
+
+
+def look(chromium: str, url: str, exp: Expected, cap_s: float = RENDER_CAP_S,
+         moves: bool = False) -> tuple[bytes, Seen, float]:
     """Open ``url`` and poll screenshots until every check passes twice in a row (the drawing has
-    settled) or ``cap_s`` passes; returns the last screenshot, what it shows, and the seconds taken."""
+    settled) or ``cap_s`` passes; then check the viewer's state and, with ``moves``, the gestures.
+    Returns the settled screenshot, what it and the viewer show, and the seconds taken."""
     browser = Chromium(chromium)
     try:
         start = time.monotonic()
@@ -268,8 +311,11 @@ def look(chromium: str, url: str, arena_size: tuple[float, float], lost_expected
         while time.monotonic() - start < cap_s and passed < 2:
             time.sleep(POLL_S)
             png = browser.screenshot()
-            seen = inspect(pixels(png), arena_size, lost_expected)
+            seen = inspect(pixels(png), exp)
             passed = passed + 1 if seen.ok else 0
+        seen.checks["opens paused at the busiest tick (viewer state)"] = check_state(browser, exp)
+        if moves and seen.arena is not None:
+            seen.checks.update(gestures(browser, seen.arena))
         return png, seen, time.monotonic() - start
     finally:
         browser.close()
@@ -283,19 +329,17 @@ def record(doc: dict, out: Path) -> Path:
     return out
 
 
-def check(out: Path, doc: dict = CHECK_RUN, chromium: str | None = None,
-          name: str = "viewer.png") -> tuple[Seen, Path, float]:
-    """Record ``doc`` under ``out``, serve it, look at it; the screenshot is saved as out/name."""
+def check(out: Path, doc: dict = CHECK_RUN, chromium: str | None = None, name: str = "viewer.png",
+          moves: bool = True) -> tuple[Seen, Path, float]:
+    """Record ``doc`` under out/<name stem>, serve it, look at it (with ``moves``, the gestures too); the
+    screenshot is saved as out/name."""
     chromium = chromium or find_chromium()
     if chromium is None:
         raise RuntimeError("no chromium on PATH")
-    run_dir = record(doc, out / "run")
-    world = doc.get("world", {})
-    size = (float(world.get("width", 1400.0)), float(world.get("height", 800.0)))
-    lost_expected = doc.get("comms", {}).get("loss", 0.0) > 0
+    run_dir = record(doc, out / Path(name).stem)
     served = Served(run_dir)
     try:
-        png, seen, seconds = look(chromium, served.url, size, lost_expected)
+        png, seen, seconds = look(chromium, served.url, expected(run_dir), moves=moves)
     finally:
         served.close()
     shot = out / name
@@ -305,22 +349,24 @@ def check(out: Path, doc: dict = CHECK_RUN, chromium: str | None = None,
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, help="directory for the run and the screenshot (default: a temporary)")
+    p.add_argument("--out", type=Path, help="directory for the runs and screenshots (default: a temporary)")
     p.add_argument("--docs", type=Path, help="make the README's screenshot (of a default-sized run) here")
     a = p.parse_args()
+    ok = True
     with tempfile.TemporaryDirectory() as tmp:
         out = a.out or Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
-        if a.docs:
-            seen, shot, seconds = check(out, DOCS_RUN, name="viewer-docs.png")
-            a.docs.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(shot, a.docs / "viewer.png")
-            shot = a.docs / "viewer.png"
-        else:
-            seen, shot, seconds = check(out)
-        print(seen.report())
-        print(f"{shot} after {seconds:.0f} s: {'all checks pass' if seen.ok else 'CHECKS FAIL'}")
-    return 0 if seen.ok else 1
+        runs = [(DOCS_RUN, "viewer-docs.png", False)] if a.docs else RUNS
+        for doc, name, moves in runs:
+            seen, shot, seconds = check(out, doc, name=name, moves=moves)
+            if a.docs:
+                a.docs.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(shot, a.docs / "viewer.png")
+                shot = a.docs / "viewer.png"
+            print(seen.report())
+            print(f"{shot} after {seconds:.0f} s: {'all checks pass' if seen.ok else 'CHECKS FAIL'}")
+            ok = ok and seen.ok
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
