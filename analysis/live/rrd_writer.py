@@ -114,8 +114,8 @@ end), so that re-logging costs O(generations) in all."""
 
 class Style(NamedTuple):
     """One class of the annotation context: what it is called and how it is drawn (``order``: rerun's draw
-    order, higher on top; ``width``: a line's radius, negative in UI points (the same at any zoom),
-    positive in robot radii (scaled with the robots), None for discs)."""
+    order, higher on top; ``width``: a line's radius in UI points, negative as rerun reads them, the same
+    at any zoom; None for discs)."""
 
     id: int
     label: str
@@ -579,9 +579,9 @@ class Recording:
         if self.record_rays:
             lines += ((OBSTACLE_RAYS, OBSTACLE_RAY), (FOOD_RAYS, FOOD_RAY))
         for entity, style in lines:
-            rec.log(entity, rr.LineStrips2D.from_fields(**_drawn_as(style, self.robot_radius)), static=True)
+            rec.log(entity, rr.LineStrips2D.from_fields(**_drawn_as(style)), static=True)
         for entity, style in ((DELIVERED, DELIVERED_STYLE), (LOST, LOST_STYLE)):
-            rec.log(entity, rr.Arrows2D.from_fields(**_drawn_as(style, self.robot_radius)), static=True)
+            rec.log(entity, rr.Arrows2D.from_fields(**_drawn_as(style)), static=True)
         rec.log(SWARM_FITNESS, rr.SeriesLines(names="F_s", colors=SWARM_RGBA, widths=2.0), static=True)
         rec.log(FITNESS_QUARTILES, rr.SeriesLines(names=QUARTILES, colors=QUARTILE_RGBA,
                                                   widths=[1.0, 2.0, 1.0]), static=True)
@@ -767,20 +767,13 @@ def _swatch(c: Style, x: float, y: float) -> list[tuple[str, rr.AsComponents]]:
                                                           **fields))]
     if c in (DELIVERED_STYLE, LOST_STYLE):
         length = 2.4 if c == DELIVERED_STYLE else 1.2
-        return [("", rr.Arrows2D(origins=[[x - 1.2, y]], vectors=[[length, 0.0]],
-                                 radii=line_radius(c, LEGEND_ROBOT), **fields))]
+        return [("", rr.Arrows2D(origins=[[x - 1.2, y]], vectors=[[length, 0.0]], radii=c.width, **fields))]
     return [("", rr.LineStrips2D([[[x - 1.2, y], [x + 1.2, y]]], radii=min(c.width, -1.5), **fields))]
 
 
-def line_radius(style: Style, robot_radius: float) -> float | None:
-    """The radius rerun draws ``style``'s lines with (its width in robot radii scaled, UI points as they
-    are)."""
-    return style.width * robot_radius if style.width is not None and style.width > 0 else style.width
-
-
-def _drawn_as(style: Style, robot_radius: float) -> dict:
+def _drawn_as(style: Style) -> dict:
     """The static fields of an entity drawn as ``style``: its class, line radius and draw order, no labels."""
-    return {"class_ids": [style.id], "radii": [line_radius(style, robot_radius)], "show_labels": False,
+    return {"class_ids": [style.id], "radii": [style.width], "show_labels": False,
             "draw_order": [style.order]}
 
 
