@@ -17,9 +17,9 @@ states take n_robots² bytes.
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from comms.config import CommsConfig
+from comms.jit import kernel
 
 
 class Deliveries(NamedTuple):
@@ -37,7 +37,7 @@ class Deliveries(NamedTuple):
         return Deliveries(z, z, z, np.zeros(0), np.zeros((0, n_genes)))
 
 
-@njit(cache=True)
+@kernel
 def in_range_pairs(broadcasting: np.ndarray, positions: np.ndarray, receiving: np.ndarray,
                    comm_range: float, senders: np.ndarray, receivers: np.ndarray) -> int:
     """(sender, receiver) pairs within range, sender-major; -1 if the buffers are too small."""
@@ -71,7 +71,7 @@ def in_range_pairs(broadcasting: np.ndarray, positions: np.ndarray, receiving: n
     return count
 
 
-@njit(cache=True)
+@kernel
 def burst_drops(states: np.ndarray, senders: np.ndarray, receivers: np.ndarray,
                 u: np.ndarray, p_good_bad: float, p_bad_good: float, loss_good: float,
                 loss_bad: float, bad_share: float) -> np.ndarray:
@@ -116,6 +116,19 @@ class Broker:
         self.burst = config.loss_model == "burst"
         self.link_states = np.full((n_robots, n_robots) if self.burst else (0, 0), -1,
                                    dtype=np.int8)
+
+    @property
+    def direct(self) -> bool:
+        """Whether routing a tick is in_range_pairs and nothing else: no latency, no jitter, no
+        loss, so no queue and no draw from the broker's generator. The inline runner then routes
+        in its compiled tick (swarmevo/tick.py) and reports the counts with `tally`."""
+        c = self.config
+        return c.latency == 0 and c.jitter == 0 and not self.burst and c.loss == 0.0
+
+    def tally(self, broadcasts: int, deliveries: int) -> None:
+        """Count a tick routed outside route() (only when `direct`): what route() counts."""
+        self.broadcasts += broadcasts
+        self.deliveries += deliveries
 
     def _pairs(self, broadcasting: np.ndarray, positions: np.ndarray,
                receiving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

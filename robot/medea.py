@@ -148,10 +148,11 @@ class RobotBatch:
         self.previous_r = self._store(np.zeros(k))
         self.actions = self._store(np.zeros((k, 2)))
         self.behaviour = self._store(np.zeros((k, behaviour.SLOTS)))
-        self._due = self._store(np.zeros(k, dtype=np.int64))
-        self._n_due = 0
+        self.due = self._store(np.zeros(k, dtype=np.int64))
+        """The robots whose phase is over, due[:counts[1]]: they change phase next tick."""
+        self.counts = self._store(np.array([k, 0], dtype=np.int64))
+        """[robots evaluating, robots due] as `advance` left them."""
         self._started = False
-        self.n_evaluating = k
         self.rejected = 0
         self.heard_n = self._store(np.zeros(k, dtype=np.int64))
         self._allocate_heard(self.HEARD_CAPACITY)
@@ -159,6 +160,11 @@ class RobotBatch:
     def _store(self, array: np.ndarray):
         """State as this form keeps it: the array itself, or nested Python lists."""
         return array if self.compiled else array.tolist()
+
+    @property
+    def n_evaluating(self) -> int:
+        """Robots in their evaluation phase (after the last step)."""
+        return int(self.counts[0])
 
     @property
     def listening(self) -> np.ndarray:
@@ -201,6 +207,19 @@ class RobotBatch:
                 collected = np.array(collected, dtype=np.int64)
         elif type(readings) is np.ndarray:
             readings, collected = readings.tolist(), np.asarray(collected).tolist()
+        finished = self.begin(tick, readings, collected)
+        self._act(self.genomes, readings, self.previous_t, self.previous_r, self.actions,
+                  self.evaluating, self.n_sensors)
+        self.counts[0], self.counts[1] = self._advance(self.remaining, self.evaluating,
+                                                       self.credited, self.due)
+        return finished
+
+    def begin(self, tick: int, readings, collected) -> list[GenerationRecord]:
+        """The first part of step_rows, up to the phase changes: the outcome of the last action
+        credited (the task's reward, the behaviour sums), then the robots due change phase.
+        Returns the generations finished. The rest of the tick is the controller (act) and
+        the phase bookkeeping (advance), which the inline runner compiles with the broker's
+        routing in one call (swarmevo/tick.py)."""
         if not self._started:  # a robot that joins a run late starts its first generation now
             for i in range(len(self.ids)):
                 self.start_tick[i] = tick
@@ -210,12 +229,8 @@ class RobotBatch:
         self._observe(self.behaviour, self.credited, readings, self.n_sensors, tasks.N_RAYS,
                       self.max_speed, self.max_turn)
         finished: list[GenerationRecord] = []
-        for q in range(self._n_due):
-            self._change_phase(int(self._due[q]), tick, finished)
-        self._act(self.genomes, readings, self.previous_t, self.previous_r, self.actions,
-                  self.evaluating, self.n_sensors)
-        self.n_evaluating, self._n_due = self._advance(self.remaining, self.evaluating,
-                                                       self.credited, self._due)
+        for q in range(int(self.counts[1])):
+            self._change_phase(int(self.due[q]), tick, finished)
         return finished
 
     def outputs(self) -> tuple[list, list, list, list]:
@@ -280,7 +295,12 @@ class RobotBatch:
         deliveries = (receivers, senders, generations, fit, genomes)
         if not self.compiled:
             deliveries = tuple(np.asarray(a).tolist() for a in deliveries)
-        first = 0
+        self.take(deliveries, 0)
+
+    def take(self, deliveries: tuple, first: int, rejected: int = 0) -> None:
+        """receive's intake from delivery `first` on (after `rejected` more rejections), the
+        deliveries as this form keeps them."""
+        self.rejected += rejected
         while True:
             first, rejected = self._hear(self.local_of, *deliveries, self.evaluating,
                                          self.heard_sender, self.heard_generation,

@@ -3,6 +3,10 @@
 Tick t: robots credit the outcome of their last command and act on the world's readings for t
 -> the broker routes the tick's broadcasts using the poses at t -> listening robots take their
 deliveries -> the world applies the commands and senses (readings for t + 1).
+
+The robots' phase changes run in Python (RobotBatch.begin), everything from the controller to
+the velocities pymunk is given in one compiled call of the cores' kernels (swarmevo/tick.py),
+then pymunk's step and the world's update (World.advance).
 """
 
 import numpy as np
@@ -12,6 +16,7 @@ from comms.broker import Broker, Deliveries
 from comms.generation import GenerationRecord
 from robot.medea import RobotBatch
 from swarmevo.config import Config
+from swarmevo.tick import CompiledTick
 from world.core import World
 
 
@@ -40,19 +45,19 @@ class Simulation:
         self.broker = Broker(config.comms, run.robots, task.genome_size,
                              random_streams.broker_rng(run.seed))
         self.tick = 0
-        self.deliveries: Deliveries = Deliveries.empty(task.genome_size)
+        self._middle = CompiledTick(self.robots, self.broker, self.world)
+
+    @property
+    def deliveries(self) -> Deliveries:
+        """The genomes delivered in the last step (one row per sender and receiver)."""
+        return self._middle.deliveries
 
     def step(self) -> list[GenerationRecord]:
         """Advance one tick; returns the generations that finished in it."""
-        robots, world, tick = self.robots, self.world, self.tick
-        finished = robots.step_rows(tick, world.readings, world.collected)
-        d = self.broker.route(tick, robots.evaluating, robots.generation, robots.fitness,
-                              robots.genomes, world.positions, ~robots.evaluating,
-                              robots.n_evaluating)
-        if d.receivers.size:
-            robots.receive(d.receivers, d.senders, d.generations, d.fitness, d.genomes)
-        self.deliveries = d
-        world.step(robots.actions)
+        world, tick = self.world, self.tick
+        finished = self.robots.begin(tick, world.readings, world.collected)
+        self._middle.run(tick)
+        world.advance()
         self.tick = tick + 1
         return finished
 

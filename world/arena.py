@@ -1,8 +1,10 @@
 """Arena geometry: wall segments and free-position sampling."""
 
-import numpy as np
-from numba import njit
+import math
 
+import numpy as np
+
+from comms.jit import kernel
 from world.config import WorldConfig
 
 # Interior walls as fractions of (width, height): x0, y0, x1, y1.
@@ -25,7 +27,7 @@ def walls(config: WorldConfig) -> np.ndarray:
     return np.vstack([boundary, INTERIOR_WALLS * np.array([w, h, w, h])])
 
 
-@njit(cache=True)
+@kernel
 def point_segment_distance(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
     dx = x1 - x0
     dy = y1 - y0
@@ -39,7 +41,7 @@ def point_segment_distance(px: float, py: float, x0: float, y0: float, x1: float
     return np.sqrt(ex * ex + ey * ey)
 
 
-@njit(cache=True)
+@kernel
 def is_free(
     x: float, y: float, radius: float, walls: np.ndarray,
     discs: np.ndarray, disc_radius: float, n_discs: int,
@@ -64,20 +66,40 @@ def is_free(
     return True
 
 
+ATTEMPTS = 100_000
+"""Rejection samples tried for one free spot before the arena counts as too crowded."""
+
+
+@kernel
+def try_spot(u0: float, u1: float, width: float, height: float, radius: float,
+             walls: np.ndarray, discs: np.ndarray, disc_radius: float, n_discs: int,
+             others: np.ndarray, other_radius: float, n_others: int) -> tuple[float, float]:
+    """One rejection sample from two uniforms in [0, 1): the spot (radius + u0 (width - 2 radius),
+    radius + u1 (height - 2 radius)) if a disc of `radius` there overlaps nothing (is_free), else
+    (nan, nan)."""
+    x = radius + u0 * (width - 2 * radius)
+    y = radius + u1 * (height - 2 * radius)
+    if is_free(x, y, radius, walls, discs, disc_radius, n_discs, others, other_radius, n_others):
+        return x, y
+    return math.nan, math.nan
+
+
+def crowded(config: WorldConfig, attempts: int = ATTEMPTS) -> RuntimeError:
+    return RuntimeError(f"no free position found after {attempts} attempts: arena "
+                        f"{config.width}x{config.height} is too crowded")
+
+
 def free_position(
     rng: np.random.Generator, config: WorldConfig, radius: float, wall_segments: np.ndarray,
     discs: np.ndarray, disc_radius: float, n_discs: int,
-    others: np.ndarray, other_radius: float, n_others: int, attempts: int = 100_000,
+    others: np.ndarray, other_radius: float, n_others: int, attempts: int = ATTEMPTS,
 ) -> tuple[float, float]:
-    """Uniform rejection sample of a spot where a disc of `radius` overlaps nothing."""
-    lo = np.array([radius, radius])
-    span = np.array([config.width, config.height]) - 2 * radius
+    """Uniform rejection sample of a spot where a disc of `radius` overlaps nothing: try_spot on
+    two uniforms drawn from `rng` per attempt."""
     for _ in range(attempts):
-        x, y = lo + rng.random(2) * span
-        if is_free(x, y, radius, wall_segments, discs, disc_radius, n_discs,
-                   others, other_radius, n_others):
-            return float(x), float(y)
-    raise RuntimeError(
-        f"no free position found after {attempts} attempts: arena "
-        f"{config.width}x{config.height} is too crowded"
-    )
+        u = rng.random(2)
+        x, y = try_spot(u[0], u[1], config.width, config.height, radius, wall_segments, discs,
+                        disc_radius, n_discs, others, other_radius, n_others)
+        if x == x:
+            return x, y
+    raise crowded(config, attempts)

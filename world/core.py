@@ -4,14 +4,14 @@ import math
 
 import numpy as np
 import pymunk
-import pymunk.batch as pb
 
 from comms.tasks import Task, ray_angles
-from world import arena, sensors
+from world import arena, sensors, update
+from world.bodies import Bodies
 from world.config import WorldConfig
 
-_POSE = pb.BodyFields.POSITION | pb.BodyFields.ANGLE
-_VELOCITY = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+UNIFORMS = 512
+"""Uniforms drawn from the world's generator at a time for respawning food (world/update.py)."""
 
 
 class World:
@@ -22,7 +22,11 @@ class World:
     positions (N, 2), angles (N,), readings (N, S + 2) = each robot's row as SENSE carries it
     (comms/tasks.py), whose views are sensors (N, S: the task's rays) and odometry (N, 2) =
     achieved (v_t, v_r) of the last step, normalised and clipped to [-1, 1]; collected (N,) food
-    items taken in the last step, food (F, 2).
+    items taken in the last step, food (F, 2). Move a robot only with `place` (the world keeps
+    each heading's unit vector, `heading` (N, 2), with its angle).
+
+    step(actions) = command(actions) (the velocities pymunk is given) + advance() (pymunk's
+    step, then poses, food and readings: world/update.py).
     """
 
     def __init__(self, config: WorldConfig, n_robots: int, task: Task,
@@ -34,7 +38,7 @@ class World:
         self.tick = 0
         self.walls = arena.walls(config)
         self.max_turn = math.radians(config.max_turn_deg)
-        self._v_t_min = 0.0 if config.motors == "forward" else -1.0
+        self.v_t_min = 0.0 if config.motors == "forward" else -1.0
         r, rf = config.robot_radius, config.food_radius
         self.cell = r + config.sensor_range + max(r, rf)
         self.nx = int(config.width // self.cell) + 1
@@ -46,12 +50,20 @@ class World:
         self._food_start = np.zeros(cells, dtype=np.int64)
         self._food_order = np.zeros(max(n_food, 1), dtype=np.int64)
         self._collected_by = np.full(n_food, -1, dtype=np.int64)
+        self._wall_start = np.zeros(cells, dtype=np.int64)
+        self._wall_index = np.zeros((cells - 1) * len(self.walls), dtype=np.int64)
+        used = sensors.bin_walls(self.walls, r + config.sensor_range, self.cell, self.nx, self.ny,
+                                 self._wall_start, self._wall_index)
+        self._wall_index = self._wall_index[:used].copy()
+        self._uniforms = np.zeros(0)
+        self._state = np.zeros(4, dtype=np.int64)
         angles = np.array(ray_angles(config.ray_layout))
         self._ray_cos = np.cos(angles)
         self._ray_sin = np.sin(angles)
 
         self.positions = np.zeros((n_robots, 2))
         self.angles = np.zeros(n_robots)
+        self.heading = np.zeros((n_robots, 2))
         self.food = np.zeros((n_food, 2))
         s = task.n_sensors
         self.readings = np.zeros((n_robots, s + 2))
@@ -72,6 +84,7 @@ class World:
             self.positions[i] = arena.free_position(
                 rng, c, c.robot_radius, self.walls, self.positions, c.robot_radius, i, empty, 0.0, 0)
         self.angles[:] = rng.uniform(-math.pi, math.pi, self.n)
+        sensors.set_heading(self.angles, self.heading)
         for j in range(n_food):
             self.food[j] = self._free_food_spot(j)
 
@@ -101,14 +114,10 @@ class World:
             space.add(body, disc)
             self.bodies.append(body)
         self.space = space
-        self._pose_buffer = pb.Buffer()
-        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, self._pose_buffer)
-        body_ids = np.frombuffer(self._pose_buffer.int_buf(), dtype=np.uintp)
-        if [int(b) for b in body_ids[: self.n]] != [b.id for b in self.bodies]:
-            raise RuntimeError("pymunk batch record order differs from body order")
-        self._velocity_records = np.zeros((len(body_ids), 3))
-        self._velocity_buffer = pb.Buffer()
-        self._velocity_buffer.set_float_buf(self._velocity_records)
+        self._bodies = Bodies(space, self.bodies)
+        self.velocities = self._bodies.velocities
+        """(R, 3) the velocity records pymunk is given at the next advance(); command() fills
+        the robots' rows."""
 
     def _outer_guard(self, space: pymunk.Space) -> None:
         """Thick segments just outside the boundary so no pile-up can push a robot out."""
@@ -128,38 +137,49 @@ class World:
         body.angle = float(angle)
         self.positions[robot] = body.position
         self.angles[robot] = body.angle
+        sensors.set_heading(self.angles, self.heading)
         self._sense()
 
     def step(self, actions: np.ndarray) -> None:
         """Apply (N, 2) commands for one tick, collide, collect and respawn food, then sense."""
-        sensors.command_velocities(actions, self.angles, self.config.max_speed, self.max_turn,
-                                   self._v_t_min, self._velocity_records)
-        pb.set_space_bodies(self.space, _VELOCITY, self._velocity_buffer)
-        self.space.step(1.0)
-        self._pose_buffer.clear()
-        pb.get_space_bodies(self.space, _POSE, self._pose_buffer)
-        sensors.read_poses(np.frombuffer(self._pose_buffer.float_buf()), self.positions,
-                           self.angles, self.readings, self.config.max_speed, self.max_turn)
-        if self.foraging:
-            self._collect()
-        self._sense()
-        self.tick += 1
+        self.command(actions)
+        self.advance()
 
-    def _collect(self) -> None:
+    def command(self, actions: np.ndarray) -> None:
+        """The (N, 2) commands as the velocities pymunk is given at the next advance()."""
         c = self.config
-        taken = sensors.collect_food(self.positions, self.food, c.robot_radius, c.food_radius,
-                                     self.cell, self.nx, self.ny, self._food_start,
-                                     self._food_order, self._collected_by, self.collected)
-        if taken:
-            self.collected_total += taken
-            for j in np.flatnonzero(self._collected_by >= 0):
-                self.food[j] = (-1e9, -1e9)
-                self.food[j] = self._free_food_spot(len(self.food))
+        sensors.command_velocities(actions, self.heading, c.max_speed, self.max_turn,
+                                   self.v_t_min, self.velocities)
+
+    def advance(self) -> None:
+        """One tick with the velocities commanded: pymunk's step, then poses and odometry, food
+        taken and put back, and the readings (world/update.py)."""
+        self._bodies.step(1.0)
+        c, state = self.config, self._state
+        resume = False
+        while True:
+            result = update.update(
+                resume, self._bodies.poses, self.positions, self.angles, self.heading,
+                self.readings, c.max_speed, self.max_turn, self.food, self.walls, c.robot_radius,
+                c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
+                c.food_rays_through_walls, c.width, c.height, self.cell, self.nx, self.ny,
+                self._wall_start, self._wall_index, self._robot_start, self._robot_order,
+                self._food_start, self._food_order, self._collected_by, self.collected,
+                self._uniforms, state)
+            if result == update.DONE:
+                break
+            if result == update.CROWDED:
+                raise arena.crowded(c)
+            self._uniforms = self.rng.random(UNIFORMS)
+            state[update.CURSOR] = 0
+            resume = True
+        self.collected_total += int(state[update.TAKEN])
+        self.tick += 1
 
     def _sense(self) -> None:
         c = self.config
-        sensors.sense(self.positions, self.angles, self.food, self.walls, c.robot_radius,
+        sensors.sense(self.positions, self.heading, self.food, self.walls, c.robot_radius,
                       c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
-                      c.food_rays_through_walls,
-                      self.cell, self.nx, self.ny, self._robot_start, self._robot_order,
-                      self._food_start, self._food_order, self.readings)
+                      c.food_rays_through_walls, self.cell, self.nx, self.ny, self._wall_start,
+                      self._wall_index, self._robot_start, self._robot_order, self._food_start,
+                      self._food_order, self.readings)

@@ -5,18 +5,23 @@ first hit, divided by the sensor range (1.0 = nothing in range, 0.0 = touching).
 at heading + the k-th angle of the world's ray layout (comms.tasks.RAY_LAYOUTS). Obstacles are
 walls (zero-thickness segments) and other robots (discs); food rays see only food discs.
 Candidate discs come from a uniform grid whose cell is at least the sensing reach, so a robot
-looks at its 3 x 3 neighbourhood only.
+looks at its 3 x 3 neighbourhood only; candidate walls from the same grid (bin_walls: the walls
+that can be within reach of some point of the cell), so a robot tests those only.
+
+Headings enter as their unit vectors, heading (N, 2) = (cos, sin) of each robot's angle,
+computed once per change of angle (read_poses, and World.place) for the kernels that need them.
 
 All parameters are arguments (a cached kernel bakes imported globals in as constants).
 """
 
 import numpy as np
-from numba import njit
 
+from comms.jit import kernel
+from world import arena
 from world.arena import point_segment_distance
 
 
-@njit(cache=True)
+@kernel
 def bin_points(points: np.ndarray, n: int, cell: float, nx: int, ny: int,
                start: np.ndarray, order: np.ndarray) -> None:
     """Counting sort of the first n points into an nx x ny grid: order[start[c]:start[c+1]]."""
@@ -36,7 +41,7 @@ def bin_points(points: np.ndarray, n: int, cell: float, nx: int, ny: int,
         fill[c] += 1
 
 
-@njit(cache=True)
+@kernel
 def ray_disc(px: float, py: float, ux: float, uy: float, cx: float, cy: float, radius: float) -> float:
     """Distance from p along unit u to the disc (0 if p is inside); -1 on a miss."""
     wx = px - cx
@@ -54,7 +59,7 @@ def ray_disc(px: float, py: float, ux: float, uy: float, cx: float, cy: float, r
     return s
 
 
-@njit(cache=True)
+@kernel
 def ray_segment(px: float, py: float, ux: float, uy: float,
                 x0: float, y0: float, x1: float, y1: float) -> float:
     """Distance from p along unit u to the segment; -1 on a miss (parallel rays miss)."""
@@ -72,7 +77,7 @@ def ray_segment(px: float, py: float, ux: float, uy: float,
     return s
 
 
-@njit(cache=True)
+@kernel
 def activation(s: float, robot_radius: float, sensor_range: float) -> float:
     """Reading for a hit at centre distance s (s < 0: miss)."""
     if s < 0.0:
@@ -85,18 +90,45 @@ def activation(s: float, robot_radius: float, sensor_range: float) -> float:
     return d / sensor_range
 
 
-@njit(cache=True)
-def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np.ndarray,
+@kernel
+def bin_walls(walls: np.ndarray, reach: float, cell: float, nx: int, ny: int,
+              start: np.ndarray, index: np.ndarray) -> int:
+    """The walls of each cell of the nx x ny grid, index[start[c]:start[c+1]] in wall order: every
+    wall whose distance from some point of the cell may be at most `reach` (its distance from the
+    cell's centre is at most reach + half the cell's diagonal, with a margin for rounding), so a
+    wall left out is farther than `reach` from every point of the cell. start has nx * ny + 1
+    entries, index room for nx * ny * len(walls); returns the entries of index used."""
+    lim = reach + 0.5 * np.sqrt(2.0) * cell
+    lim += 1e-9 * (1.0 + lim)
+    count = 0
+    for cy in range(ny):
+        for cx in range(nx):
+            start[cy * nx + cx] = count
+            mx = (cx + 0.5) * cell
+            my = (cy + 0.5) * cell
+            for w in range(walls.shape[0]):
+                if point_segment_distance(mx, my, walls[w, 0], walls[w, 1], walls[w, 2],
+                                          walls[w, 3]) <= lim:
+                    index[count] = w
+                    count += 1
+    start[nx * ny] = count
+    return count
+
+
+@kernel(depends=(arena,))
+def sense(positions: np.ndarray, heading: np.ndarray, food: np.ndarray, walls: np.ndarray,
           robot_radius: float, food_radius: float, sensor_range: float,
           ray_cos: np.ndarray, ray_sin: np.ndarray, with_food: bool, food_through_walls: bool,
-          cell: float, nx: int, ny: int,
+          cell: float, nx: int, ny: int, wall_start: np.ndarray, wall_index: np.ndarray,
           robot_start: np.ndarray, robot_order: np.ndarray,
           food_start: np.ndarray, food_order: np.ndarray, out: np.ndarray) -> None:
     """Fill the first columns of out (N, >= n_rays or 2*n_rays): obstacle readings, then food
     readings (the rows may go on: the world's readings rows end with the odometry). Food rays see
     through robots; through walls too unless `food_through_walls` is false, when a food item
-    behind the first wall on a ray is not seen."""
+    behind the first wall on a ray is not seen. wall_start, wall_index: bin_walls of `walls` for
+    the reach robot_radius + sensor_range (a robot outside the grid tests every wall)."""
     n = positions.shape[0]
+    n_walls = walls.shape[0]
     n_rays = ray_cos.shape[0]
     reach = robot_radius + sensor_range
     bin_points(positions, n, cell, nx, ny, robot_start, robot_order)
@@ -109,13 +141,19 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
     for i in range(n):
         px = positions[i, 0]
         py = positions[i, 1]
-        ca = np.cos(angles[i])
-        sa = np.sin(angles[i])
+        ca = heading[i, 0]
+        sa = heading[i, 1]
         for k in range(n_rays):
             dirs[k, 0] = ca * ray_cos[k] - sa * ray_sin[k]
             dirs[k, 1] = sa * ray_cos[k] + ca * ray_sin[k]
             best[k] = -1.0
-        for w in range(walls.shape[0]):
+        cxi = min(nx - 1, max(0, int(px / cell)))
+        cyi = min(ny - 1, max(0, int(py / cell)))
+        inside = 0.0 <= px < nx * cell and 0.0 <= py < ny * cell
+        first = wall_start[cyi * nx + cxi] if inside else 0
+        last = wall_start[cyi * nx + cxi + 1] if inside else n_walls
+        for q in range(first, last):
+            w = wall_index[q] if inside else q
             x0, y0, x1, y1 = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3]
             if point_segment_distance(px, py, x0, y0, x1, y1) > reach:
                 continue
@@ -126,8 +164,6 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
         if not food_through_walls:
             for k in range(n_rays):
                 wall[k] = best[k]
-        cxi = min(nx - 1, max(0, int(px / cell)))
-        cyi = min(ny - 1, max(0, int(py / cell)))
         lim = (reach + robot_radius) ** 2
         for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
             for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
@@ -171,7 +207,7 @@ def sense(positions: np.ndarray, angles: np.ndarray, food: np.ndarray, walls: np
             out[i, n_rays + k] = activation(best[k], robot_radius, sensor_range)
 
 
-@njit(cache=True)
+@kernel
 def collect_food(positions: np.ndarray, food: np.ndarray, robot_radius: float, food_radius: float,
                  cell: float, nx: int, ny: int, food_start: np.ndarray, food_order: np.ndarray,
                  collected_by: np.ndarray, collected: np.ndarray) -> int:
@@ -206,31 +242,40 @@ def collect_food(positions: np.ndarray, food: np.ndarray, robot_radius: float, f
     return total
 
 
-@njit(cache=True)
-def command_velocities(actions: np.ndarray, angles: np.ndarray, max_speed: float, max_turn: float,
-                       v_t_min: float, records: np.ndarray) -> None:
+@kernel
+def command_velocities(actions: np.ndarray, heading: np.ndarray, max_speed: float,
+                       max_turn: float, v_t_min: float, records: np.ndarray) -> None:
     """Write (vx, vy, w) per robot into pymunk batch records (rows beyond N are left zero); the
     commanded v_t is clipped to [v_t_min, 1] (-1: signed motors, 0: forward-only), v_r to [-1, 1]."""
     for i in range(actions.shape[0]):
         vt = min(1.0, max(v_t_min, actions[i, 0])) * max_speed
         vr = min(1.0, max(-1.0, actions[i, 1])) * max_turn
-        records[i, 0] = np.cos(angles[i]) * vt
-        records[i, 1] = np.sin(angles[i]) * vt
+        records[i, 0] = heading[i, 0] * vt
+        records[i, 1] = heading[i, 1] * vt
         records[i, 2] = vr
 
 
-@njit(cache=True)
-def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, readings: np.ndarray,
-               max_speed: float, max_turn: float) -> None:
+@kernel
+def set_heading(angles: np.ndarray, heading: np.ndarray) -> None:
+    """heading[i] = (cos, sin) of angles[i], for every robot."""
+    for i in range(angles.shape[0]):
+        heading[i, 0] = np.cos(angles[i])
+        heading[i, 1] = np.sin(angles[i])
+
+
+@kernel
+def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, heading: np.ndarray,
+               readings: np.ndarray, max_speed: float, max_turn: float) -> None:
     """Copy poses from pymunk records (angle, x, y) and set each robot's odometry, the last two
-    entries of its readings row, to its achieved normalised speeds."""
+    entries of its readings row, to its achieved normalised speeds (along the heading it had);
+    then its heading to the new angle's."""
     v = readings.shape[1] - 2
     for i in range(positions.shape[0]):
         a = raw[3 * i]
         x = raw[3 * i + 1]
         y = raw[3 * i + 2]
-        ca = np.cos(angles[i])
-        sa = np.sin(angles[i])
+        ca = heading[i, 0]
+        sa = heading[i, 1]
         vt = ((x - positions[i, 0]) * ca + (y - positions[i, 1]) * sa) / max_speed
         vr = (a - angles[i]) / max_turn
         readings[i, v] = min(1.0, max(-1.0, vt))
@@ -238,3 +283,5 @@ def read_poses(raw: np.ndarray, positions: np.ndarray, angles: np.ndarray, readi
         positions[i, 0] = x
         positions[i, 1] = y
         angles[i] = a
+        heading[i, 0] = np.cos(a)
+        heading[i, 1] = np.sin(a)

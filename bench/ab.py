@@ -1,0 +1,143 @@
+"""Benchmark: an interleaved A/B of one command at two git refs (not a test).
+
+Each ref's tree is exported (git archive) into a temporary directory and the command runs with
+PYTHONPATH set to that tree, so both sides use this venv and differ only in the project's code.
+The runs alternate A B, B A, A B, ... (ABBA: drift of the machine's load hits both sides alike),
+each pinned to one core (--cpu), after one untimed warm-up run per side (numba's on-disk cache
+filled, the files read once). Per pair: the wall time of each side and the ratio A / B (above 1:
+B is faster); then the median, mean and range of the ratios, and each side's peak RSS (the
+largest resident set of the command's process tree, from wait4; for a distributed command, the
+largest single process).
+
+The command follows `--`; `swarmevo` as its first word is this venv's console script, and
+`{out}` is replaced by a fresh run directory per run. With --same, the named files of the two
+sides' first timed runs are compared byte for byte.
+
+    python bench/ab.py 0d8332a speed --pairs 4 --same generations.csv,pools.csv -- \\
+        swarmevo run --mode inline --task navigation --steps 500000 --quiet --no-record --out {out}
+    python bench/ab.py main speed --cpu none -- swarmevo run --robots 50 --steps 2000 --quiet \\
+        --no-record --out {out}
+
+Time until the first tick (start-up) is the wall time of a run of one step (--steps 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def export(ref: str, into: Path) -> Path:
+    """The tree of `ref` (a commit, branch or tag of this repository) written under `into`."""
+    tree = into / ref.replace("/", "_")
+    tree.mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", ref], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    return tree
+
+
+def command(argv: list[str], out: Path) -> list[str]:
+    """argv with `swarmevo` resolved to this venv's script and {out} filled in."""
+    words = [w.replace("{out}", str(out)) for w in argv]
+    if words and words[0] == "swarmevo":
+        words[0] = str(Path(sys.executable).with_name("swarmevo"))
+    return words
+
+
+def run_once(tree: Path, argv: list[str], out: Path, cpu: str | None) -> dict:
+    """One run of the command against `tree`: wall seconds, peak RSS (MiB), CPU seconds."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    words = command(argv, out)
+    if cpu is not None:
+        words = ["taskset", "-c", cpu, *words]
+    start = time.perf_counter()
+    proc = subprocess.Popen(words, env=env, cwd=tree, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - start
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read().decode(errors="replace")
+    proc.stderr.close()
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(words)} exited {proc.returncode}:\n{err[-2000:]}")
+    summary = out / "summary.json"
+    loop = json.loads(summary.read_text()).get("wall_s") if summary.is_file() else None
+    return {"wall": wall, "rss_mib": usage.ru_maxrss / 1024, "cpu": usage.ru_utime + usage.ru_stime,
+            "loop": loop}
+
+
+def same_files(a: Path, b: Path, names: list[str]) -> dict[str, bool]:
+    return {n: (a / n).read_bytes() == (b / n).read_bytes() for n in names}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("ref_a")
+    parser.add_argument("ref_b")
+    parser.add_argument("--pairs", type=int, default=4, help="timed A/B pairs (default 4)")
+    parser.add_argument("--cpu", default="1", help="core to pin to (taskset -c), or 'none'")
+    parser.add_argument("--warmup", type=int, default=1, help="untimed runs per side first")
+    parser.add_argument("--same", default="", help="files of the run directory to compare, e.g. "
+                        "generations.csv,pools.csv")
+    parser.add_argument("--keep", type=Path, help="work here and keep it (default: a temp dir)")
+    words = sys.argv[1:]
+    cut = words.index("--") if "--" in words else len(words)
+    args, argv = parser.parse_args(words[:cut]), words[cut + 1:]
+    if not argv:
+        parser.error("no command after --")
+    cpu = None if args.cpu == "none" else args.cpu
+    work = args.keep or Path(tempfile.mkdtemp(prefix="swarmevo-ab-"))
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        trees = {"A": export(args.ref_a, work / "A"), "B": export(args.ref_b, work / "B")}
+        runs = work / "runs"
+        for side, tree in trees.items():
+            for k in range(args.warmup):
+                run_once(tree, argv, runs / f"warm-{side}-{k}", cpu)
+        results: dict[str, list[dict]] = {"A": [], "B": []}
+        print(f"A = {args.ref_a}, B = {args.ref_b}: {' '.join(argv)}")
+        print(f"{'pair':>4} {'order':>5} {'A s':>9} {'B s':>9} {'A/B':>7} {'A MiB':>7} {'B MiB':>7}")
+        for p in range(args.pairs):
+            order = ("A", "B") if p % 2 == 0 else ("B", "A")
+            for side in order:
+                results[side].append(run_once(trees[side], argv, runs / f"{side}-{p}", cpu))
+            a, b = results["A"][-1], results["B"][-1]
+            print(f"{p:>4} {''.join(order):>5} {a['wall']:>9.3f} {b['wall']:>9.3f} "
+                  f"{a['wall'] / b['wall']:>7.3f} {a['rss_mib']:>7.1f} {b['rss_mib']:>7.1f}",
+                  flush=True)
+        ratios = [a["wall"] / b["wall"] for a, b in zip(results["A"], results["B"], strict=True)]
+        print(f"A/B wall ratio over {len(ratios)} pairs: median {statistics.median(ratios):.3f}, "
+              f"mean {statistics.fmean(ratios):.3f}, min {min(ratios):.3f}, max {max(ratios):.3f}")
+        for side in ("A", "B"):
+            r = results[side]
+            walls = [x["wall"] for x in r]
+            loops = [x["loop"] for x in r if x["loop"] is not None]
+            loop = f", loop median {statistics.median(loops):.3f} s" if loops else ""
+            print(f"{side}: wall min {min(walls):.3f} median {statistics.median(walls):.3f} s{loop}"
+                  f", peak RSS max {max(x['rss_mib'] for x in r):.1f} MiB")
+        if args.same:
+            names = args.same.split(",")
+            same = same_files(runs / "A-0", runs / "B-0", names)
+            print("byte-identical: " + ", ".join(f"{n} {'yes' if ok else 'NO'}"
+                                                  for n, ok in same.items()))
+            if not all(same.values()):
+                return 1
+        return 0
+    finally:
+        if args.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""numba as every component compiles with it: `kernel`, numba's njit with its on-disk cache.
+
+Two things differ from a bare `numba.njit(cache=True)`:
+
+- A kernel that calls kernels of other files names their modules in `depends`, and its cache is
+  stale when any of those files changes, not only its own: numba's cache checks the source of
+  the function it caches and nothing else (numba/numba#8396, not merged), so without it, after
+  an edit of world/arena.py the world's ray kernel would go on running the old
+  point_segment_distance compiled into it. The check is a cache locator (numba's own extension
+  point, numba.core.caching) that adds the dependencies' content hashes to the stamp numba
+  compares; the cached code itself is numba's as always.
+- numba is imported without its probe for scipy's BLAS: at the first compilation (or cache load)
+  numba imports scipy.linalg to offer np.dot and np.linalg in compiled code, which costs ~13 MB
+  of resident memory and 0.1-0.3 s of start-up, and no kernel of this project uses either. The
+  probe is answered "no BLAS" by hiding scipy.linalg's BLAS modules while numba's array-math
+  module is first imported, and they are unhidden at once (a later import of scipy.linalg, or a
+  compiled np.dot, which asks for BLAS again, works as usual). When scipy.linalg is already
+  imported nothing is hidden.
+
+Compiler options are numba's defaults for every kernel (no fastmath, error_model "python"): a
+kernel and the compiled steps that call it compute the same doubles.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from collections.abc import Callable, Sequence
+from types import ModuleType
+
+_BLAS = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
+
+
+def _import_numba() -> None:
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    hidden = [name for name in _BLAS if name not in sys.modules]
+    for name in hidden:
+        sys.modules[name] = None  # import raises ImportError: numba records "no BLAS"
+    try:
+        import numba.np.arraymath  # noqa: F401  (its import runs the probe)
+    finally:
+        for name in hidden:
+            if name in sys.modules and sys.modules[name] is None:
+                del sys.modules[name]
+
+
+_import_numba()
+
+import numba  # noqa: E402
+from numba.core import caching  # noqa: E402
+
+_IMPL = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # renamed in numba 0.68
+_DEPENDS: dict[Callable, tuple[str, ...]] = {}
+"""Python function -> the source files its cache also depends on."""
+
+
+def _file_hash(path: str) -> bytes:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).digest()
+
+
+class _DependentLocator(caching._CacheLocator):
+    """numba's locator for the function (where its cache lives, how it is told apart), with the
+    content hashes of the files it depends on added to its source stamp."""
+
+    def __init__(self, inner: caching._CacheLocator, files: tuple[str, ...]) -> None:
+        self._inner = inner
+        self._files = files
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        files = _DEPENDS.get(py_func)
+        if files is None:
+            return None
+        for other in _IMPL._locator_classes:
+            if other is not cls:
+                inner = other.from_function(py_func, py_file)
+                if inner is not None:
+                    return cls(inner, files)
+        return None
+
+    def ensure_cache_path(self) -> None:
+        self._inner.ensure_cache_path()
+
+    def get_cache_path(self) -> str:
+        return self._inner.get_cache_path()
+
+    def get_disambiguator(self) -> str:
+        return self._inner.get_disambiguator()
+
+    def get_source_stamp(self):
+        return (self._inner.get_source_stamp(), tuple(_file_hash(f) for f in self._files))
+
+
+if _DependentLocator not in _IMPL._locator_classes:
+    _IMPL._locator_classes.insert(0, _DependentLocator)
+
+
+def kernel(func: Callable | None = None, *, depends: Sequence[ModuleType] = ()) -> Callable:
+    """`func` compiled by numba (nopython, cached on disk), its cache also checked against the
+    source of the modules in `depends` (those whose kernels it calls). As a decorator:
+    `@kernel` or `@kernel(depends=(arena,))`."""
+    def compile_(f: Callable) -> Callable:
+        if depends:
+            _DEPENDS[f] = tuple(sorted({m.__file__ for m in depends}))
+        return numba.njit(cache=True)(f)
+
+    return compile_ if func is None else compile_(func)

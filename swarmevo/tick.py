@@ -1,0 +1,164 @@
+"""The compiled middle of an inline tick: from the controller to the velocities pymunk is given.
+
+An inline tick (swarmevo/simulation.py) is: the robots credit their last action and change
+phase (RobotBatch.begin: Python, since selection and mutation draw from each robot's
+generator), then this part, then pymunk's step and what follows it (World.advance). This part
+runs, in the order of the distributed mode's tick: the controller (robot/controller.act), the
+phase bookkeeping (robot/medea.advance), the broker's in-range pairs (comms/broker.in_range_pairs)
+and their genomes taken into the listeners' pools (robot/medea.hear), and the commands as the
+bodies' velocities (world/sensors.command_velocities). `act_route_command` calls those kernels,
+the compiled functions the cores call one at a time, so one Python-to-numba crossing replaces
+six and the broker's rows are never copied out to Python.
+
+When the broker is not `direct` (latency, jitter or loss: a queue and draws from its generator)
+the broker routes in Python as in the distributed mode, and only act and advance are compiled
+here.
+"""
+
+import numpy as np
+
+from comms import broker as broker_core
+from comms.broker import Broker, Deliveries, in_range_pairs
+from comms.jit import kernel
+from robot import controller, medea
+from robot.jit import compiled
+from robot.medea import RobotBatch
+from world import sensors
+from world.core import World
+from world.sensors import command_velocities
+
+act = compiled(controller.act)
+advance = compiled(medea.advance)
+hear = compiled(medea.hear)
+
+ACT, PAIRS, HEAR = 0, 1, 2
+"""Where act_route_command starts: from the controller; from the pairs (their buffers were too
+small); from delivery out[FIRST] of the pairs found (a listener's pool was full)."""
+DONE, PAIRS_FULL, HEARD_FULL = 0, 1, 2
+"""act_route_command's results."""
+COUNT, FIRST, REJECTED = range(3)
+"""act_route_command's out entries: pairs in range, the next delivery to take, rejections."""
+
+
+@kernel(depends=(broker_core, controller, medea, sensors))
+def act_route_command(stage: int, route: bool, genomes: np.ndarray, readings: np.ndarray,
+                      previous_t: np.ndarray, previous_r: np.ndarray, actions: np.ndarray,
+                      evaluating: np.ndarray, n_sensors: int, remaining: np.ndarray,
+                      credited: np.ndarray, due: np.ndarray, counts: np.ndarray,
+                      positions: np.ndarray, listening: np.ndarray, comm_range: float,
+                      senders: np.ndarray, receivers: np.ndarray, generation: np.ndarray,
+                      fitness: np.ndarray, pair_generation: np.ndarray, pair_fitness: np.ndarray,
+                      pair_genomes: np.ndarray, local_of: np.ndarray, heard_sender: np.ndarray,
+                      heard_generation: np.ndarray, heard_fitness: np.ndarray,
+                      heard_genome: np.ndarray, heard_n: np.ndarray, n_genes: int,
+                      heading: np.ndarray, max_speed: float, max_turn: float, v_t_min: float,
+                      velocities: np.ndarray, out: np.ndarray) -> int:
+    """act and advance (the robots' arrays, RobotBatch's); with `route`, the broadcasts of the
+    evaluating robots paired with the listening robots in range (sender-major, the rows
+    route() would deliver: receivers, senders, and the senders' generation, fitness and genome
+    gathered into pair_*), taken by hear, then the commands as velocities (World.command).
+    Returns DONE, PAIRS_FULL or HEARD_FULL (out: COUNT, FIRST, REJECTED)."""
+    if stage == ACT:
+        act(genomes, readings, previous_t, previous_r, actions, evaluating, n_sensors)
+        counts[0], counts[1] = advance(remaining, evaluating, credited, due)
+        out[COUNT] = 0
+        out[FIRST] = 0
+        out[REJECTED] = 0
+        if not route:
+            return DONE
+    if stage <= PAIRS:
+        for i in range(evaluating.shape[0]):
+            listening[i] = not evaluating[i]
+        count = in_range_pairs(evaluating, positions, listening, comm_range, senders, receivers)
+        if count < 0:
+            return PAIRS_FULL
+        for d in range(count):
+            s = senders[d]
+            pair_generation[d] = generation[s]
+            pair_fitness[d] = fitness[s]
+            pair_genomes[d, :] = genomes[s]
+        out[COUNT] = count
+        out[FIRST] = 0
+    count = out[COUNT]
+    if count > 0:
+        full, rejected = hear(local_of, receivers[:count], senders[:count],
+                              pair_generation[:count], pair_fitness[:count], pair_genomes[:count],
+                              evaluating, heard_sender, heard_generation, heard_fitness,
+                              heard_genome, heard_n, out[FIRST], n_genes)
+        out[REJECTED] += rejected
+        if full >= 0:
+            out[FIRST] = full
+            return HEARD_FULL
+    command_velocities(actions, heading, max_speed, max_turn, v_t_min, velocities)
+    return DONE
+
+
+class CompiledTick:
+    """The middle of an inline tick (the module docstring) for the cores of one Simulation."""
+
+    def __init__(self, robots: RobotBatch, broker: Broker, world: World) -> None:
+        if not robots.compiled:
+            raise ValueError("the compiled tick needs a compiled RobotBatch")
+        self.robots, self.broker, self.world = robots, broker, world
+        self.route = broker.direct
+        self._listening = np.zeros(world.n, dtype=np.bool_)
+        self._out = np.zeros(3, dtype=np.int64)
+        self._routed = Deliveries.empty(robots.n_genes)
+        self._allocate(4 * world.n)
+
+    def _allocate(self, pairs: int) -> None:
+        self._senders = np.zeros(pairs, dtype=np.int64)
+        self._receivers = np.zeros(pairs, dtype=np.int64)
+        self._generation = np.zeros(pairs, dtype=np.int64)
+        self._fitness = np.zeros(pairs)
+        self._genomes = np.zeros((pairs, self.robots.n_genes))
+
+    @property
+    def deliveries(self) -> Deliveries:
+        """The genomes delivered in the last run() (copies)."""
+        if not self.route:
+            return self._routed
+        k = int(self._out[COUNT])
+        return Deliveries(self._receivers[:k].copy(), self._senders[:k].copy(),
+                          self._generation[:k].copy(), self._fitness[:k].copy(),
+                          self._genomes[:k].copy())
+
+    def run(self, tick: int) -> None:
+        """act, advance, route, hear and command for `tick`, after RobotBatch.begin."""
+        r, w, out = self.robots, self.world, self._out
+        c = w.config
+        stage = ACT
+        while True:
+            result = act_route_command(
+                stage, self.route, r.genomes, w.readings, r.previous_t, r.previous_r, r.actions,
+                r.evaluating, r.n_sensors, r.remaining, r.credited, r.due, r.counts, w.positions,
+                self._listening, self.broker.config.range, self._senders, self._receivers,
+                r.generation, r.fitness, self._generation, self._fitness, self._genomes,
+                r.local_of, r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome,
+                r.heard_n, r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min,
+                w.velocities, out)
+            if result == PAIRS_FULL:
+                self._allocate(2 * self._senders.size)
+                stage = PAIRS
+                continue
+            break
+        if not self.route:
+            self._route_in_python(tick)
+            return
+        if result == HEARD_FULL:  # the batch grows the pool and goes on from out[FIRST]
+            k = int(out[COUNT])
+            r.take((self._receivers[:k], self._senders[:k], self._generation[:k],
+                    self._fitness[:k], self._genomes[:k]), int(out[FIRST]), int(out[REJECTED]))
+            w.command(r.actions)
+        else:
+            r.rejected += int(out[REJECTED])
+        self.broker.tally(r.n_evaluating, int(out[COUNT]))
+
+    def _route_in_python(self, tick: int) -> None:
+        r, w = self.robots, self.world
+        d = self.broker.route(tick, r.evaluating, r.generation, r.fitness, r.genomes,
+                              w.positions, ~r.evaluating, r.n_evaluating)
+        if d.receivers.size:
+            r.receive(d.receivers, d.senders, d.generations, d.fitness, d.genomes)
+        self._routed = d
+        w.command(r.actions)
