@@ -5,7 +5,9 @@ PYTHONPATH set to that tree, so both sides use this venv and differ only in the 
 The runs alternate A B, B A, A B, ... (ABBA: drift of the machine's load hits both sides alike),
 each pinned to one core (--cpu), after one untimed warm-up run per side (numba's on-disk cache
 filled, the files read once). Per pair: the wall time of each side and the ratio A / B (above 1:
-B is faster); then the median, mean and range of the ratios, and each side's peak RSS (the
+B is faster); then the median, mean and range of the ratios, the same for CPU time (user +
+system: on a shared machine less disturbed by other work than wall time), the in-process loop
+time when the run directory's summary.json has one (wall_s), and each side's peak RSS (the
 largest resident set of the command's process tree, from wait4; for a distributed command, the
 largest single process).
 
@@ -119,12 +121,17 @@ def main() -> int:
         ratios = [a["wall"] / b["wall"] for a, b in zip(results["A"], results["B"], strict=True)]
         print(f"A/B wall ratio over {len(ratios)} pairs: median {statistics.median(ratios):.3f}, "
               f"mean {statistics.fmean(ratios):.3f}, min {min(ratios):.3f}, max {max(ratios):.3f}")
+        cpu = [a["cpu"] / b["cpu"] for a, b in zip(results["A"], results["B"], strict=True)]
+        print(f"A/B CPU-time ratio (user + system, the process tree): median "
+              f"{statistics.median(cpu):.3f}, mean {statistics.fmean(cpu):.3f}")
         for side in ("A", "B"):
             r = results[side]
             walls = [x["wall"] for x in r]
             loops = [x["loop"] for x in r if x["loop"] is not None]
             loop = f", loop median {statistics.median(loops):.3f} s" if loops else ""
+            cpus = statistics.median(x["cpu"] for x in r)
             print(f"{side}: wall min {min(walls):.3f} median {statistics.median(walls):.3f} s{loop}"
+                  f", CPU median {cpus:.3f} s"
                   f", peak RSS max {max(x['rss_mib'] for x in r):.1f} MiB")
         if args.same:
             names = args.same.split(",")

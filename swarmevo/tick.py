@@ -112,6 +112,21 @@ class CompiledTick:
         self._generation = np.zeros(pairs, dtype=np.int64)
         self._fitness = np.zeros(pairs)
         self._genomes = np.zeros((pairs, self.robots.n_genes))
+        self._bind()
+
+    def _bind(self) -> None:
+        """act_route_command's arguments after `stage` (arrays the cores update in place; bound
+        again when the pair buffers or the robots' pools are replaced by larger ones)."""
+        r, w = self.robots, self.world
+        c = w.config
+        self._pools = r.heard_sender
+        self._args = (
+            self.route, r.genomes, w.readings, r.previous_t, r.previous_r, r.actions,
+            r.evaluating, r.n_sensors, r.remaining, r.credited, r.due, r.counts, w.positions,
+            self._listening, self.broker.config.range, self._senders, self._receivers,
+            r.generation, r.fitness, self._generation, self._fitness, self._genomes, r.local_of,
+            r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome, r.heard_n,
+            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities, self._out)
 
     @property
     def deliveries(self) -> Deliveries:
@@ -126,22 +141,12 @@ class CompiledTick:
     def run(self, tick: int) -> None:
         """act, advance, route, hear and command for `tick`, after RobotBatch.begin."""
         r, w, out = self.robots, self.world, self._out
-        c = w.config
-        stage = ACT
-        while True:
-            result = act_route_command(
-                stage, self.route, r.genomes, w.readings, r.previous_t, r.previous_r, r.actions,
-                r.evaluating, r.n_sensors, r.remaining, r.credited, r.due, r.counts, w.positions,
-                self._listening, self.broker.config.range, self._senders, self._receivers,
-                r.generation, r.fitness, self._generation, self._fitness, self._genomes,
-                r.local_of, r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome,
-                r.heard_n, r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min,
-                w.velocities, out)
-            if result == PAIRS_FULL:
-                self._allocate(2 * self._senders.size)
-                stage = PAIRS
-                continue
-            break
+        if r.heard_sender is not self._pools:
+            self._bind()
+        result = act_route_command(ACT, *self._args)
+        while result == PAIRS_FULL:
+            self._allocate(2 * self._senders.size)
+            result = act_route_command(PAIRS, *self._args)
         if not self.route:
             self._route_in_python(tick)
             return

@@ -55,8 +55,9 @@ class World:
         used = sensors.bin_walls(self.walls, r + config.sensor_range, self.cell, self.nx, self.ny,
                                  self._wall_start, self._wall_index)
         self._wall_index = self._wall_index[:used].copy()
-        self._uniforms = np.zeros(0)
+        self._uniforms = np.zeros(UNIFORMS)
         self._state = np.zeros(4, dtype=np.int64)
+        self._state[update.CURSOR] = UNIFORMS  # drawn at the first respawn
         angles = np.array(ray_angles(config.ray_layout))
         self._ray_cos = np.cos(angles)
         self._ray_sin = np.sin(angles)
@@ -76,6 +77,16 @@ class World:
         self._place(n_food)
         self._build_space()
         self._sense()
+        c = config
+        self._update_args = (
+            self._bodies.poses, self.positions, self.angles, self.heading, self.readings,
+            c.max_speed, self.max_turn, self.food, self.walls, c.robot_radius, c.food_radius,
+            c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
+            c.food_rays_through_walls, c.width, c.height, self.cell, self.nx, self.ny,
+            self._wall_start, self._wall_index, self._robot_start, self._robot_order,
+            self._food_start, self._food_order, self._collected_by, self.collected,
+            self._uniforms, self._state)
+        """update.update's arguments after `resume` (the arrays are updated in place)."""
 
     def _place(self, n_food: int) -> None:
         c, rng = self.config, self.rng
@@ -155,25 +166,15 @@ class World:
         """One tick with the velocities commanded: pymunk's step, then poses and odometry, food
         taken and put back, and the readings (world/update.py)."""
         self._bodies.step(1.0)
-        c, state = self.config, self._state
-        resume = False
-        while True:
-            result = update.update(
-                resume, self._bodies.poses, self.positions, self.angles, self.heading,
-                self.readings, c.max_speed, self.max_turn, self.food, self.walls, c.robot_radius,
-                c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
-                c.food_rays_through_walls, c.width, c.height, self.cell, self.nx, self.ny,
-                self._wall_start, self._wall_index, self._robot_start, self._robot_order,
-                self._food_start, self._food_order, self._collected_by, self.collected,
-                self._uniforms, state)
-            if result == update.DONE:
-                break
+        result = update.update(False, *self._update_args)
+        while result != update.DONE:
             if result == update.CROWDED:
-                raise arena.crowded(c)
-            self._uniforms = self.rng.random(UNIFORMS)
-            state[update.CURSOR] = 0
-            resume = True
-        self.collected_total += int(state[update.TAKEN])
+                raise arena.crowded(self.config)
+            self.rng.random(out=self._uniforms)  # the next UNIFORMS doubles of the stream
+            self._state[update.CURSOR] = 0
+            result = update.update(True, *self._update_args)
+        if self.foraging:
+            self.collected_total += int(self._state[update.TAKEN])
         self.tick += 1
 
     def _sense(self) -> None:
@@ -181,5 +182,5 @@ class World:
         sensors.sense(self.positions, self.heading, self.food, self.walls, c.robot_radius,
                       c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
                       c.food_rays_through_walls, self.cell, self.nx, self.ny, self._wall_start,
-                      self._wall_index, self._robot_start, self._robot_order, self._food_start,
-                      self._food_order, self.readings)
+                      self._wall_index, self._robot_start, self._robot_order, False,
+                      self._food_start, self._food_order, self.readings)

@@ -120,20 +120,22 @@ def sense(positions: np.ndarray, heading: np.ndarray, food: np.ndarray, walls: n
           robot_radius: float, food_radius: float, sensor_range: float,
           ray_cos: np.ndarray, ray_sin: np.ndarray, with_food: bool, food_through_walls: bool,
           cell: float, nx: int, ny: int, wall_start: np.ndarray, wall_index: np.ndarray,
-          robot_start: np.ndarray, robot_order: np.ndarray,
+          robot_start: np.ndarray, robot_order: np.ndarray, food_binned: bool,
           food_start: np.ndarray, food_order: np.ndarray, out: np.ndarray) -> None:
     """Fill the first columns of out (N, >= n_rays or 2*n_rays): obstacle readings, then food
     readings (the rows may go on: the world's readings rows end with the odometry). Food rays see
     through robots; through walls too unless `food_through_walls` is false, when a food item
     behind the first wall on a ray is not seen. wall_start, wall_index: bin_walls of `walls` for
-    the reach robot_radius + sensor_range (a robot outside the grid tests every wall)."""
+    the reach robot_radius + sensor_range (a robot outside the grid tests every wall).
+    food_binned: food_start and food_order already hold bin_points of `food` (collect_food's,
+    when no item moved since)."""
     n = positions.shape[0]
     n_walls = walls.shape[0]
     n_rays = ray_cos.shape[0]
     reach = robot_radius + sensor_range
     bin_points(positions, n, cell, nx, ny, robot_start, robot_order)
     n_food = food.shape[0] if with_food else 0
-    if with_food:
+    if with_food and not food_binned:
         bin_points(food, n_food, cell, nx, ny, food_start, food_order)
     dirs = np.empty((n_rays, 2))
     best = np.empty(n_rays)
@@ -214,20 +216,25 @@ def collect_food(positions: np.ndarray, food: np.ndarray, robot_radius: float, f
     """Assign each food item overlapped by a robot disc to the lowest-id robot overlapping it.
 
     collected_by (F,) gets the robot id or -1; collected (N,) the count per robot. Returns the total.
+    A robot looks in the cells its disc's bounding box touches (widened by one unit, far beyond
+    any rounding), leaving food_start and food_order binning `food`.
     """
     n_food = food.shape[0]
     bin_points(food, n_food, cell, nx, ny, food_start, food_order)
     collected_by[:] = -1
     collected[:] = 0
     lim = (robot_radius + food_radius) ** 2
+    box = robot_radius + food_radius + 1.0
     total = 0
     for i in range(positions.shape[0]):
         px = positions[i, 0]
         py = positions[i, 1]
-        cxi = min(nx - 1, max(0, int(px / cell)))
-        cyi = min(ny - 1, max(0, int(py / cell)))
-        for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
-            for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
+        x0 = min(nx - 1, max(0, int((px - box) / cell)))
+        x1 = min(nx - 1, max(0, int((px + box) / cell)))
+        y0 = min(ny - 1, max(0, int((py - box) / cell)))
+        y1 = min(ny - 1, max(0, int((py + box) / cell)))
+        for gy in range(y0, y1 + 1):
+            for gx in range(x0, x1 + 1):
                 c = gy * nx + gx
                 for q in range(food_start[c], food_start[c + 1]):
                     j = food_order[q]

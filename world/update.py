@@ -70,5 +70,6 @@ def update(resume: bool, raw: np.ndarray, positions: np.ndarray, angles: np.ndar
         state[NEXT] = n_food
     sense(positions, heading, food, walls, robot_radius, food_radius, sensor_range, ray_cos,
           ray_sin, with_food, food_through_walls, cell, nx, ny, wall_start, wall_index,
-          robot_start, robot_order, food_start, food_order, readings)
+          robot_start, robot_order, with_food and state[TAKEN] == 0, food_start, food_order,
+          readings)
     return DONE
