@@ -109,26 +109,35 @@ class Broker:
         self._everyone = np.ones(n_robots, dtype=np.bool_)
         self._queue: dict[int, list[Deliveries]] = {}
         self._empty = Deliveries.empty(n_genes)
-        self.broadcasts = 0
-        self.deliveries = 0
-        self.lost = 0
+        self.counts = np.zeros(3, dtype=np.int64)
+        """[broadcasts, deliveries, lost] so far (the properties of those names read them)."""
         self.lost_pairs: tuple[np.ndarray, np.ndarray] = (self._empty.senders, self._empty.senders)
         self.burst = config.loss_model == "burst"
         self.link_states = np.full((n_robots, n_robots) if self.burst else (0, 0), -1,
                                    dtype=np.int8)
 
     @property
+    def broadcasts(self) -> int:
+        """Broadcasts routed so far."""
+        return int(self.counts[0])
+
+    @property
+    def deliveries(self) -> int:
+        """Deliveries made so far."""
+        return int(self.counts[1])
+
+    @property
+    def lost(self) -> int:
+        """Deliveries lost so far."""
+        return int(self.counts[2])
+
+    @property
     def direct(self) -> bool:
         """Whether routing a tick is in_range_pairs and nothing else: no latency, no jitter, no
         loss, so no queue and no draw from the broker's generator. The inline runner then routes
-        in its compiled tick (swarmevo/tick.py) and reports the counts with `tally`."""
+        in its compiled tick (swarmevo/tick.py), which adds to `counts` what route() would."""
         c = self.config
         return c.latency == 0 and c.jitter == 0 and not self.burst and c.loss == 0.0
-
-    def tally(self, broadcasts: int, deliveries: int) -> None:
-        """Count a tick routed outside route() (only when `direct`): what route() counts."""
-        self.broadcasts += broadcasts
-        self.deliveries += deliveries
 
     def _pairs(self, broadcasting: np.ndarray, positions: np.ndarray,
                receiving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -145,7 +154,7 @@ class Broker:
               listening: np.ndarray, n_broadcasts: int | None = None) -> Deliveries:
         """Deliveries due at `tick`, given the tick's broadcasts (robot-indexed arrays, masked by
         `broadcasting`), all robots' positions and who is listening now."""
-        self.broadcasts += int(broadcasting.sum()) if n_broadcasts is None else n_broadcasts
+        self.counts[0] += int(broadcasting.sum()) if n_broadcasts is None else n_broadcasts
         latency, jitter = self.config.latency, self.config.jitter
         if latency == 0 and jitter == 0:
             senders, receivers = self._pairs(broadcasting, positions, listening)
@@ -183,12 +192,12 @@ class Broker:
             elif c.loss > 0.0:
                 dropped = self.rng.random(due.receivers.size) < c.loss
         if dropped is not None:
-            self.lost += int(dropped.sum())
+            self.counts[2] += int(dropped.sum())
             self.lost_pairs = (due.senders[dropped], due.receivers[dropped])
             due = _select_rows(due, ~dropped)
         elif self.lost_pairs[0].size:
             self.lost_pairs = (self._empty.senders, self._empty.senders)
-        self.deliveries += due.receivers.size
+        self.counts[1] += due.receivers.size
         return due
 
     @property

@@ -150,10 +150,10 @@ class RobotBatch:
         self.behaviour = self._store(np.zeros((k, behaviour.SLOTS)))
         self.due = self._store(np.zeros(k, dtype=np.int64))
         """The robots whose phase is over, due[:counts[1]]: they change phase next tick."""
-        self.counts = self._store(np.array([k, 0], dtype=np.int64))
-        """[robots evaluating, robots due] as `advance` left them."""
+        self.counts = self._store(np.array([k, 0, 0], dtype=np.int64))
+        """[robots evaluating, robots due] as `advance` left them, then the deliveries rejected
+        so far."""
         self._started = False
-        self.rejected = 0
         self.heard_n = self._store(np.zeros(k, dtype=np.int64))
         self._allocate_heard(self.HEARD_CAPACITY)
 
@@ -165,6 +165,11 @@ class RobotBatch:
     def n_evaluating(self) -> int:
         """Robots in their evaluation phase (after the last step)."""
         return int(self.counts[0])
+
+    @property
+    def rejected(self) -> int:
+        """Deliveries rejected so far (receive)."""
+        return int(self.counts[2])
 
     @property
     def listening(self) -> np.ndarray:
@@ -214,20 +219,26 @@ class RobotBatch:
                                                        self.credited, self.due)
         return finished
 
-    def begin(self, tick: int, readings, collected) -> list[GenerationRecord]:
+    def begin(self, tick: int, readings, collected,
+              behaviour: bool = True) -> list[GenerationRecord]:
         """The first part of step_rows, up to the phase changes: the outcome of the last action
         credited (the task's reward, the behaviour sums), then the robots due change phase.
         Returns the generations finished. The rest of the tick is the controller (act) and
         the phase bookkeeping (advance), which the inline runner compiles with the broker's
-        routing in one call (swarmevo/tick.py)."""
+        routing in one call (swarmevo/tick.py). behaviour=False, allowed only when no robot is
+        due (counts[1] == 0), leaves the behaviour sums of this tick to the caller (the inline
+        runner adds them in that call)."""
         if not self._started:  # a robot that joins a run late starts its first generation now
             for i in range(len(self.ids)):
                 self.start_tick[i] = tick
             self._started = True
         self._reward(self.fitness, self.credited, readings, collected, self.n_sensors,
                      self.forward_only)
-        self._observe(self.behaviour, self.credited, readings, self.n_sensors, tasks.N_RAYS,
-                      self.max_speed, self.max_turn)
+        if behaviour:
+            self._observe(self.behaviour, self.credited, readings, self.n_sensors, tasks.N_RAYS,
+                          self.max_speed, self.max_turn)
+        elif self.counts[1]:
+            raise ValueError("behaviour=False with robots due to change phase")
         finished: list[GenerationRecord] = []
         for q in range(int(self.counts[1])):
             self._change_phase(int(self.due[q]), tick, finished)
@@ -300,13 +311,13 @@ class RobotBatch:
     def take(self, deliveries: tuple, first: int, rejected: int = 0) -> None:
         """receive's intake from delivery `first` on (after `rejected` more rejections), the
         deliveries as this form keeps them."""
-        self.rejected += rejected
+        self.counts[2] += rejected
         while True:
             first, rejected = self._hear(self.local_of, *deliveries, self.evaluating,
                                          self.heard_sender, self.heard_generation,
                                          self.heard_fitness, self.heard_genome, self.heard_n,
                                          first, self.n_genes)
-            self.rejected += rejected
+            self.counts[2] += rejected
             if first < 0:
                 return
             self._allocate_heard(2 * len(self.heard_sender[0]))

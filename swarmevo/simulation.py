@@ -54,10 +54,9 @@ class Simulation:
 
     def step(self) -> list[GenerationRecord]:
         """Advance one tick; returns the generations that finished in it."""
-        world, tick = self.world, self.tick
-        finished = self.robots.begin(tick, world.readings, world.collected)
-        self._middle.run(tick)
-        world.advance()
+        tick = self.tick
+        finished = self._middle.run(tick)
+        self.world.advance()
         self.tick = tick + 1
         return finished
 

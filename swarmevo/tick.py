@@ -6,9 +6,11 @@ generator), then this part, then pymunk's step and what follows it (World.advanc
 runs, in the order of the distributed mode's tick: the controller (robot/controller.act), the
 phase bookkeeping (robot/medea.advance), the broker's in-range pairs (comms/broker.in_range_pairs)
 and their genomes taken into the listeners' pools (robot/medea.hear), and the commands as the
-bodies' velocities (world/sensors.command_velocities). `act_route_command` calls those kernels,
-the compiled functions the cores call one at a time, so one Python-to-numba crossing replaces
-six and the broker's rows are never copied out to Python.
+bodies' velocities (world/sensors.command_velocities); on a tick when no robot changes phase,
+also the behaviour sums of the last action (robot/behaviour.observe: begin's, which then skips
+them; they read nothing the phase changes write). `act_route_command` calls those kernels, the
+compiled functions the cores call one at a time, so one Python-to-numba crossing replaces
+seven and the broker's rows are never copied out to Python.
 
 When the broker is not `direct` (latency, jitter or loss: a queue and draws from its generator)
 the broker routes in Python as in the distributed mode, and only act and advance are compiled
@@ -19,14 +21,17 @@ import numpy as np
 
 from comms import broker as broker_core
 from comms.broker import Broker, Deliveries, in_range_pairs
+from comms.generation import GenerationRecord
 from comms.jit import kernel
-from robot import controller, medea
+from comms.tasks import N_RAYS
+from robot import behaviour, controller, medea
 from robot.jit import compiled
 from robot.medea import RobotBatch
 from world import sensors
 from world.core import World
 from world.sensors import command_velocities
 
+observe = compiled(behaviour.observe)
 act = compiled(controller.act)
 advance = compiled(medea.advance)
 hear = compiled(medea.hear)
@@ -40,8 +45,10 @@ COUNT, FIRST, REJECTED = range(3)
 """act_route_command's out entries: pairs in range, the next delivery to take, rejections."""
 
 
-@kernel(depends=(broker_core, controller, medea, sensors))
-def act_route_command(stage: int, route: bool, genomes: np.ndarray, readings: np.ndarray,
+@kernel(depends=(behaviour, broker_core, controller, medea, sensors))
+def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
+                      n_obstacle: int, robot_max_speed: float, robot_max_turn: float,
+                      genomes: np.ndarray, readings: np.ndarray,
                       previous_t: np.ndarray, previous_r: np.ndarray, actions: np.ndarray,
                       evaluating: np.ndarray, n_sensors: int, remaining: np.ndarray,
                       credited: np.ndarray, due: np.ndarray, counts: np.ndarray,
@@ -52,13 +59,18 @@ def act_route_command(stage: int, route: bool, genomes: np.ndarray, readings: np
                       heard_generation: np.ndarray, heard_fitness: np.ndarray,
                       heard_genome: np.ndarray, heard_n: np.ndarray, n_genes: int,
                       heading: np.ndarray, max_speed: float, max_turn: float, v_t_min: float,
-                      velocities: np.ndarray, out: np.ndarray) -> int:
-    """act and advance (the robots' arrays, RobotBatch's); with `route`, the broadcasts of the
-    evaluating robots paired with the listening robots in range (sender-major, the rows
-    route() would deliver: receivers, senders, and the senders' generation, fitness and genome
-    gathered into pair_*), taken by hear, then the commands as velocities (World.command).
-    Returns DONE, PAIRS_FULL or HEARD_FULL (out: COUNT, FIRST, REJECTED)."""
+                      velocities: np.ndarray, tally: np.ndarray, out: np.ndarray) -> int:
+    """observe unless `observed` (the behaviour sums), act and advance (the robots' arrays,
+    RobotBatch's); with `route`, the broadcasts of the evaluating robots paired with the
+    listening robots in range (sender-major, the rows route() would deliver: receivers, senders,
+    and the senders' generation, fitness and genome gathered into pair_*), taken by hear, then
+    the commands as velocities (World.command), the broadcasts and deliveries added to `tally`
+    (the broker's counts) and the rejections to counts[2]. Returns DONE, PAIRS_FULL or
+    HEARD_FULL (out: COUNT, FIRST, REJECTED)."""
     if stage == ACT:
+        if not observed:
+            observe(sums, credited, readings, n_sensors, n_obstacle, robot_max_speed,
+                    robot_max_turn)
         act(genomes, readings, previous_t, previous_r, actions, evaluating, n_sensors)
         counts[0], counts[1] = advance(remaining, evaluating, credited, due)
         out[COUNT] = 0
@@ -89,6 +101,9 @@ def act_route_command(stage: int, route: bool, genomes: np.ndarray, readings: np
         if full >= 0:
             out[FIRST] = full
             return HEARD_FULL
+    counts[2] += out[REJECTED]
+    tally[0] += counts[0]
+    tally[1] += count
     command_velocities(actions, heading, max_speed, max_turn, v_t_min, velocities)
     return DONE
 
@@ -115,18 +130,20 @@ class CompiledTick:
         self._bind()
 
     def _bind(self) -> None:
-        """act_route_command's arguments after `stage` (arrays the cores update in place; bound
+        """act_route_command's arguments after `stage` and `observed` (arrays the cores update in place; bound
         again when the pair buffers or the robots' pools are replaced by larger ones)."""
         r, w = self.robots, self.world
         c = w.config
         self._pools = r.heard_sender
         self._args = (
-            self.route, r.genomes, w.readings, r.previous_t, r.previous_r, r.actions,
-            r.evaluating, r.n_sensors, r.remaining, r.credited, r.due, r.counts, w.positions,
+            self.route, r.behaviour, N_RAYS, r.max_speed, r.max_turn, r.genomes, w.readings,
+            r.previous_t, r.previous_r, r.actions, r.evaluating, r.n_sensors, r.remaining,
+            r.credited, r.due, r.counts, w.positions,
             self._listening, self.broker.config.range, self._senders, self._receivers,
             r.generation, r.fitness, self._generation, self._fitness, self._genomes, r.local_of,
             r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome, r.heard_n,
-            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities, self._out)
+            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities,
+            self.broker.counts, self._out)
 
     @property
     def deliveries(self) -> Deliveries:
@@ -138,26 +155,27 @@ class CompiledTick:
                           self._generation[:k].copy(), self._fitness[:k].copy(),
                           self._genomes[:k].copy())
 
-    def run(self, tick: int) -> None:
-        """act, advance, route, hear and command for `tick`, after RobotBatch.begin."""
+    def run(self, tick: int) -> list[GenerationRecord]:
+        """One tick up to pymunk's step: RobotBatch.begin, then act_route_command (or act and
+        advance compiled, the broker in Python). Returns the generations finished."""
         r, w, out = self.robots, self.world, self._out
+        due = r.counts[1] > 0
+        finished = r.begin(tick, w.readings, w.collected, behaviour=due)
         if r.heard_sender is not self._pools:
             self._bind()
-        result = act_route_command(ACT, *self._args)
+        result = act_route_command(ACT, due, *self._args)
         while result == PAIRS_FULL:
             self._allocate(2 * self._senders.size)
-            result = act_route_command(PAIRS, *self._args)
+            result = act_route_command(PAIRS, True, *self._args)
         if not self.route:
             self._route_in_python(tick)
-            return
-        if result == HEARD_FULL:  # the batch grows the pool and goes on from out[FIRST]
+        elif result == HEARD_FULL:  # the batch grows the pool and goes on from out[FIRST]
             k = int(out[COUNT])
             r.take((self._receivers[:k], self._senders[:k], self._generation[:k],
                     self._fitness[:k], self._genomes[:k]), int(out[FIRST]), int(out[REJECTED]))
+            self.broker.counts[:2] += (r.n_evaluating, k)
             w.command(r.actions)
-        else:
-            r.rejected += int(out[REJECTED])
-        self.broker.tally(r.n_evaluating, int(out[COUNT]))
+        return finished
 
     def _route_in_python(self, tick: int) -> None:
         r, w = self.robots, self.world

@@ -6,7 +6,9 @@ a C struct and look up the C iterator on every call, which costs more than the l
 bodies; `Bodies` makes the struct once and calls the same C iterator directly (pymunk is pinned
 to 7.4, whose batch layout this is). The pose records land in an array of its own
 (Buffer.set_float_buf; room for one more record than the bodies need, so pymunk never grows
-it), so reading them copies nothing.
+it), so reading them copies nothing. The step is Chipmunk's cpSpaceStep, called directly too:
+Space.step adds to it only Python bookkeeping the world never needs (bodies and shapes added or
+removed during a step, post-step callbacks, a check of the bodies' masses, done here once).
 """
 
 import numpy as np
@@ -41,10 +43,16 @@ class Bodies:
         self._velocity_buffer.set_float_buf(self.velocities)
         self._pose_buffer = pb.Buffer()
         self._pose_buffer.set_float_buf(self.poses)
+        for b in bodies:  # what Space.step asserts before its first step
+            if not (0.0 < b.mass < float("inf") and b.moment > 0.0):
+                raise ValueError(f"a dynamic body needs 0 < mass < inf and moment > 0: {b}")
         self._set = self._batched(VELOCITY, self._velocity_buffer)
         self._get = self._batched(POSE, self._pose_buffer)
-        self._set_iterator = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
-        self._get_iterator = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+        self._calls = (lib.cpSpaceEachBody, lib.cpSpaceStep, space._space,
+                       ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched"), self._set,
+                       self._velocity_buffer._float_arr,
+                       ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched"), self._get,
+                       self._pose_buffer._float_arr)
 
     @staticmethod
     def _batched(fields: pb.BodyFields, buffer: pb.Buffer):
@@ -57,9 +65,9 @@ class Bodies:
     def step(self, dt: float) -> None:
         """Set every body's velocities from `velocities`, step the space by dt, read the poses
         into `poses`: what pb.set_space_bodies, Space.step and pb.get_space_bodies do."""
-        space = self.space._space
-        self._set.floatArray.num = 0  # the setter reads the records from the first on
-        lib.cpSpaceEachBody(space, self._set_iterator, self._set)
-        self.space.step(dt)
-        self._get.floatArray.num = 0  # the getter appends from the first record on
-        lib.cpSpaceEachBody(space, self._get_iterator, self._get)
+        each, step, space, set_, set_data, velocities, get, get_data, poses = self._calls
+        velocities.num = 0  # the setter reads the records from the first on
+        each(space, set_, set_data)
+        step(space, dt)
+        poses.num = 0  # the getter appends from the first record on
+        each(space, get, get_data)

@@ -56,7 +56,7 @@ class World:
                                  self._wall_start, self._wall_index)
         self._wall_index = self._wall_index[:used].copy()
         self._uniforms = np.zeros(UNIFORMS)
-        self._state = np.zeros(4, dtype=np.int64)
+        self._state = np.zeros(5, dtype=np.int64)
         self._state[update.CURSOR] = UNIFORMS  # drawn at the first respawn
         angles = np.array(ray_angles(config.ray_layout))
         self._ray_cos = np.cos(angles)
@@ -72,7 +72,6 @@ class World:
         self.odometry = self.readings[:, s:]
         self.sensors[:] = 1.0
         self.collected = np.zeros(n_robots, dtype=np.int64)
-        self.collected_total = 0
 
         self._place(n_food)
         self._build_space()
@@ -173,9 +172,12 @@ class World:
             self.rng.random(out=self._uniforms)  # the next UNIFORMS doubles of the stream
             self._state[update.CURSOR] = 0
             result = update.update(True, *self._update_args)
-        if self.foraging:
-            self.collected_total += int(self._state[update.TAKEN])
         self.tick += 1
+
+    @property
+    def collected_total(self) -> int:
+        """Food items taken so far."""
+        return int(self._state[update.TOTAL])
 
     def _sense(self) -> None:
         c = self.config

@@ -17,9 +17,9 @@ from world.sensors import collect_food, read_poses, sense
 DONE, REFILL, CROWDED = 0, 1, 2
 """update's results: finished; the uniforms ran out (refill the buffer, set the cursor to 0 and
 call again with resume); an item found no room in arena.ATTEMPTS attempts."""
-NEXT, ATTEMPTS, CURSOR, TAKEN = range(4)
+NEXT, ATTEMPTS, CURSOR, TAKEN, TOTAL = range(5)
 """update's state entries: the next item to put back, the attempts spent on it, the position in
-the uniforms buffer, the items taken this tick."""
+the uniforms buffer, the items taken this tick, the items taken so far."""
 
 
 @kernel(depends=(arena, sensors))
@@ -42,6 +42,7 @@ def update(resume: bool, raw: np.ndarray, positions: np.ndarray, angles: np.ndar
         if with_food:
             state[TAKEN] = collect_food(positions, food, robot_radius, food_radius, cell, nx, ny,
                                         food_start, food_order, collected_by, collected)
+            state[TOTAL] += state[TAKEN]
     if state[TAKEN] > 0:
         n = positions.shape[0]
         n_food = food.shape[0]
