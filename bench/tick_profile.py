@@ -1,18 +1,24 @@
 """Benchmark: where an inline tick's time goes, per phase, in microseconds (not a test).
 
 Steps a real Simulation (swarmevo/simulation.py, its own step()) and times each phase by
-wrapping the bound kernels and methods it calls, on this instance only, so the code measured is
-the code that runs:
+wrapping the calls it makes, on this instance only, so the code measured is the code that runs:
 
-- sensing: World._sense (the ray kernel, both sensor groups);
-- physics: the rest of World.step (commands into pymunk, pymunk's step, poses and odometry back,
-  food collection);
-- controller and reward: the task's reward, the controller, the behaviour descriptors;
-- mEDEA: phase bookkeeping (advance), genome intake (hear) and the phase changes in step_rows
-  (selection and mutation);
-- broker: Broker.route;
-- glue: the tick's wall time less all of the above (Python between the kernels, and the
+- credit and phase changes: RobotBatch.begin (the task's reward, the behaviour sums on a tick
+  when a robot changes phase, selection and mutation);
+- compiled middle: swarmevo/tick.py's act_route_command (the behaviour sums, controller,
+  phase bookkeeping, broker pairs, genome intake, velocity commands: one compiled call);
+- pymunk: world/bodies.py's Bodies.step (velocities in, Chipmunk's step, poses out);
+- world update: world/update.py's update (poses and odometry, food taken and put back,
+  sensing: one compiled call), of which
+- sensing: the ray kernel alone, timed by a second call of World._sense on the same state
+  after each tick (it writes the readings it found again), and subtracted from the world
+  update, which leaves "poses and food";
+- glue: the tick's wall time less all of the above (Python between the calls, and the
   wrappers' own cost, about 0.1 us a call).
+
+The version of this script before the speed work of issue 26 (commit 9f78594) timed the
+phases of the tick as it was then: sensing, physics, controller and reward, mEDEA, broker,
+glue (docs/tick_profile.md keeps its table).
 
     python bench/tick_profile.py [--robots 50,200,500] [--tasks navigation,foraging]
                                  [--ticks 5000] [--warmup 500]
@@ -27,7 +33,8 @@ from collections import defaultdict
 from swarmevo.config import config_from_dict
 from swarmevo.simulation import Simulation
 
-PHASES = ("sensing", "physics", "controller and reward", "mEDEA", "broker", "glue")
+PHASES = ("sensing", "poses and food", "pymunk", "compiled middle",
+          "credit and phase changes", "glue")
 
 
 def _timed(spent: dict[str, float], phase: str, call):
@@ -44,25 +51,35 @@ def profile(task: str, robots: int, ticks: int, warmup: int) -> dict[str, float]
     """Microseconds per tick of each phase (PHASES) and of the whole tick ("tick")."""
     sim = Simulation(config_from_dict({"run": {"task": task, "robots": robots, "seed": 1}}))
     spent: dict[str, float] = defaultdict(float)
-    world, batch = sim.world, sim.robots
-    world._sense = _timed(spent, "sensing", world._sense)
-    world_step = world.step
-    world.step = _timed(spent, "world", world_step)
-    for name, phase in (("_reward", "controller and reward"), ("_act", "controller and reward"),
-                        ("_observe", "controller and reward"), ("_advance", "mEDEA"),
-                        ("_hear", "mEDEA"), ("_change_phase", "mEDEA")):
-        setattr(batch, name, _timed(spent, phase, getattr(batch, name)))
-    sim.broker.route = _timed(spent, "broker", sim.broker.route)
+    w, middle = sim.world, sim._middle
+    sim.robots.begin = _timed(spent, "credit and phase changes", sim.robots.begin)
+    w._bodies.step = _timed(spent, "pymunk", w._bodies.step)
+    w._update = _timed(spent, "world update", w._update)
+    bind = middle._bind
+
+    def bind_timed() -> None:  # the compiled call is bound again when buffers grow
+        bind()
+        middle._call = _timed(spent, "compiled middle", middle._call)
+
+    middle._bind = bind_timed
+    bind_timed()
     for _ in range(warmup):
         sim.step()
     spent.clear()
-    start = time.perf_counter()
+    sensing = 0.0
     for _ in range(ticks):
+        start = time.perf_counter()
         sim.step()
-    total = time.perf_counter() - start
-    out = {p: 1e6 * spent[p] / ticks for p in PHASES if p != "glue"}
-    out["physics"] = 1e6 * (spent["world"] - spent["sensing"]) / ticks
-    out["tick"] = 1e6 * total / ticks
+        between = time.perf_counter()
+        w._sense()
+        end = time.perf_counter()
+        spent["tick"] += between - start
+        sensing += end - between
+    out = {p: 1e6 * spent[p] / ticks for p in ("pymunk", "compiled middle",
+                                               "credit and phase changes")}
+    out["sensing"] = 1e6 * sensing / ticks
+    out["poses and food"] = 1e6 * spent["world update"] / ticks - out["sensing"]
+    out["tick"] = 1e6 * spent["tick"] / ticks
     out["glue"] = out["tick"] - sum(out[p] for p in PHASES if p != "glue")
     return out
 

@@ -19,6 +19,11 @@ Two things differ from a bare `numba.njit(cache=True)`:
 
 Compiler options are numba's defaults for every kernel (no fastmath, error_model "python"): a
 kernel and the compiled steps that call it compute the same doubles.
+
+`bound(kernel, *args)` is the kernel's compiled function for the types of `args`
+(Dispatcher.get_overload): calling it skips numba's choice of a compiled version by the
+arguments' types, a few hundred nanoseconds a call for a kernel of 30-40 arguments, for a caller
+that passes the same objects every time (the inline tick's two compiled calls).
 """
 
 from __future__ import annotations
@@ -107,3 +112,11 @@ def kernel(func: Callable | None = None, *, depends: Sequence[ModuleType] = ()) 
         return numba.njit(cache=True)(f)
 
     return compile_ if func is None else compile_(func)
+
+
+def bound(dispatcher, *args) -> Callable:
+    """`dispatcher`'s compiled function for the numba types of `args` (loaded from the cache or
+    compiled now). Call it only with arguments of exactly those types: it does not check them."""
+    signature = tuple(numba.typeof(a) for a in args)
+    dispatcher.compile(signature)
+    return dispatcher.get_overload(signature)

@@ -20,6 +20,7 @@ here.
 import numpy as np
 
 from comms import broker as broker_core
+from comms import jit
 from comms.broker import Broker, Deliveries, in_range_pairs
 from comms.generation import GenerationRecord
 from comms.jit import kernel
@@ -144,6 +145,7 @@ class CompiledTick:
             r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome, r.heard_n,
             r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities,
             self.broker.counts, self._out)
+        self._call = jit.bound(act_route_command, ACT, False, *self._args)
 
     @property
     def deliveries(self) -> Deliveries:
@@ -163,10 +165,10 @@ class CompiledTick:
         finished = r.begin(tick, w.readings, w.collected, behaviour=due)
         if r.heard_sender is not self._pools:
             self._bind()
-        result = act_route_command(ACT, due, *self._args)
+        result = self._call(ACT, bool(due), *self._args)
         while result == PAIRS_FULL:
             self._allocate(2 * self._senders.size)
-            result = act_route_command(PAIRS, True, *self._args)
+            result = self._call(PAIRS, True, *self._args)
         if not self.route:
             self._route_in_python(tick)
         elif result == HEARD_FULL:  # the batch grows the pool and goes on from out[FIRST]

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pymunk
 
+from comms import jit
 from comms.tasks import Task, ray_angles
 from world import arena, sensors, update
 from world.bodies import Bodies
@@ -86,6 +87,7 @@ class World:
             self._food_start, self._food_order, self._collected_by, self.collected,
             self._uniforms, self._state)
         """update.update's arguments after `resume` (the arrays are updated in place)."""
+        self._update = jit.bound(update.update, False, *self._update_args)
 
     def _place(self, n_food: int) -> None:
         c, rng = self.config, self.rng
@@ -165,13 +167,13 @@ class World:
         """One tick with the velocities commanded: pymunk's step, then poses and odometry, food
         taken and put back, and the readings (world/update.py)."""
         self._bodies.step(1.0)
-        result = update.update(False, *self._update_args)
+        result = self._update(False, *self._update_args)
         while result != update.DONE:
             if result == update.CROWDED:
                 raise arena.crowded(self.config)
             self.rng.random(out=self._uniforms)  # the next UNIFORMS doubles of the stream
             self._state[update.CURSOR] = 0
-            result = update.update(True, *self._update_args)
+            result = self._update(True, *self._update_args)
         self.tick += 1
 
     @property
