@@ -13,7 +13,8 @@ largest single process).
 
 The command follows `--`; `swarmevo` as its first word is this venv's console script, and
 `{out}` is replaced by a fresh run directory per run. With --same, the named files of the two
-sides' first timed runs are compared byte for byte.
+sides' first timed runs are compared byte for byte. With --keep DIR the trees stay in DIR and a
+later call reuses them, numba caches included.
 
     python bench/ab.py 0d8332a speed --pairs 4 --same generations.csv,pools.csv -- \\
         swarmevo run --mode inline --task navigation --steps 500000 --quiet --no-record --out {out}
@@ -29,6 +30,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -40,12 +42,20 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def export(ref: str, into: Path) -> Path:
-    """The tree of `ref` (a commit, branch or tag of this repository) written under `into`."""
+    """The tree of `ref` (a commit, branch or tag of this repository) written under `into`; a
+    tree exported there before from the same commit is reused (with its numba cache)."""
+    commit = subprocess.run(["git", "-C", str(REPO), "rev-parse", f"{ref}^{{commit}}"],
+                            check=True, capture_output=True, text=True).stdout.strip()
     tree = into / ref.replace("/", "_")
+    stamp = tree / ".ab-commit"
+    if stamp.is_file() and stamp.read_text() == commit:
+        return tree
+    shutil.rmtree(tree, ignore_errors=True)
     tree.mkdir(parents=True)
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", ref], check=True,
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", commit], check=True,
                              capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    stamp.write_text(commit)
     return tree
 
 
@@ -90,9 +100,12 @@ def main() -> int:
     parser.add_argument("--pairs", type=int, default=4, help="timed A/B pairs (default 4)")
     parser.add_argument("--cpu", default="1", help="core to pin to (taskset -c), or 'none'")
     parser.add_argument("--warmup", type=int, default=1, help="untimed runs per side first")
+    parser.add_argument("--warmup-args", default="", help="words added to the command for the "
+                        "untimed runs, e.g. '--steps 2000' (a later flag wins in swarmevo run)")
     parser.add_argument("--same", default="", help="files of the run directory to compare, e.g. "
                         "generations.csv,pools.csv")
-    parser.add_argument("--keep", type=Path, help="work here and keep it (default: a temp dir)")
+    parser.add_argument("--keep", type=Path, help="work here and keep it (default: a temp dir); "
+                        "trees already exported there are reused")
     words = sys.argv[1:]
     cut = words.index("--") if "--" in words else len(words)
     args, argv = parser.parse_args(words[:cut]), words[cut + 1:]
@@ -101,12 +114,15 @@ def main() -> int:
     cpu = None if args.cpu == "none" else args.cpu
     work = args.keep or Path(tempfile.mkdtemp(prefix="swarmevo-ab-"))
     work.mkdir(parents=True, exist_ok=True)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so the finally below runs
     try:
         trees = {"A": export(args.ref_a, work / "A"), "B": export(args.ref_b, work / "B")}
         runs = work / "runs"
+        shutil.rmtree(runs, ignore_errors=True)
+        warm = argv + args.warmup_args.split()
         for side, tree in trees.items():
             for k in range(args.warmup):
-                run_once(tree, argv, runs / f"warm-{side}-{k}", cpu)
+                run_once(tree, warm, runs / f"warm-{side}-{k}", cpu)
         results: dict[str, list[dict]] = {"A": [], "B": []}
         print(f"A = {args.ref_a}, B = {args.ref_b}: {' '.join(argv)}")
         print(f"{'pair':>4} {'order':>5} {'A s':>9} {'B s':>9} {'A/B':>7} {'A MiB':>7} {'B MiB':>7}")
