@@ -21,7 +21,11 @@ later call reuses them, numba caches included.
     python bench/ab.py main speed --cpu none -- swarmevo run --robots 50 --steps 2000 --quiet \\
         --no-record --out {out}
 
-Time until the first tick (start-up) is the wall time of a run of one step (--steps 1).
+Start-up, the time from the launch to the end of the first tick of an inline run, comes from
+bench/first_tick.py, which runs the CLI in its own process and writes it into the run directory:
+
+    python bench/ab.py 0d8332a speed --pairs 10 -- python bench/first_tick.py run --mode inline \
+        --steps 1 --quiet --no-record --out {out}
 """
 
 from __future__ import annotations
@@ -60,19 +64,24 @@ def export(ref: str, into: Path) -> Path:
 
 
 def command(argv: list[str], out: Path) -> list[str]:
-    """argv with `swarmevo` resolved to this venv's script and {out} filled in."""
+    """argv with `swarmevo` resolved to this venv's script, `python` to this interpreter, a
+    bench/ script of this checkout to its path, and {out} filled in."""
     words = [w.replace("{out}", str(out)) for w in argv]
     if words and words[0] == "swarmevo":
         words[0] = str(Path(sys.executable).with_name("swarmevo"))
+    elif words and words[0] == "python":
+        words[0] = sys.executable
+        if len(words) > 1 and words[1].startswith("bench/"):
+            words[1] = str(REPO / words[1])
     return words
 
 
 def run_once(tree: Path, argv: list[str], out: Path, cpu: str | None) -> dict:
     """One run of the command against `tree`: wall seconds, peak RSS (MiB), CPU seconds."""
-    env = dict(os.environ, PYTHONPATH=str(tree))
     words = command(argv, out)
     if cpu is not None:
         words = ["taskset", "-c", cpu, *words]
+    env = dict(os.environ, PYTHONPATH=str(tree), SWARMEVO_LAUNCH=repr(time.time()))
     start = time.perf_counter()
     proc = subprocess.Popen(words, env=env, cwd=tree, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -85,8 +94,10 @@ def run_once(tree: Path, argv: list[str], out: Path, cpu: str | None) -> dict:
         raise RuntimeError(f"{' '.join(words)} exited {proc.returncode}:\n{err[-2000:]}")
     summary = out / "summary.json"
     loop = json.loads(summary.read_text()).get("wall_s") if summary.is_file() else None
+    first = out / "first_tick.json"
+    first_tick = json.loads(first.read_text())["first_tick_end_s"] if first.is_file() else None
     return {"wall": wall, "rss_mib": usage.ru_maxrss / 1024, "cpu": usage.ru_utime + usage.ru_stime,
-            "loop": loop}
+            "loop": loop, "first_tick": first_tick}
 
 
 def same_files(a: Path, b: Path, names: list[str]) -> dict[str, bool]:
@@ -145,6 +156,10 @@ def main() -> int:
             walls = [x["wall"] for x in r]
             loops = [x["loop"] for x in r if x["loop"] is not None]
             loop = f", loop median {statistics.median(loops):.3f} s" if loops else ""
+            firsts = [x["first_tick"] for x in r if x["first_tick"] is not None]
+            if firsts:
+                loop += (f", first tick done at min {min(firsts):.3f} median "
+                         f"{statistics.median(firsts):.3f} s")
             cpus = statistics.median(x["cpu"] for x in r)
             print(f"{side}: wall min {min(walls):.3f} median {statistics.median(walls):.3f} s{loop}"
                   f", CPU median {cpus:.3f} s"

@@ -131,8 +131,9 @@ class CompiledTick:
         self._bind()
 
     def _bind(self) -> None:
-        """act_route_command's arguments after `stage` and `observed` (arrays the cores update in place; bound
-        again when the pair buffers or the robots' pools are replaced by larger ones)."""
+        """act_route_command's arguments after `stage` and `observed` (arrays the cores update in
+        place; bound again when the pair buffers or the robots' pools are replaced by larger
+        ones)."""
         r, w = self.robots, self.world
         c = w.config
         self._pools = r.heard_sender

@@ -145,3 +145,24 @@ def test_cli_inline_run_with_config_file_and_overrides(tmp_path):
     assert resolved["run"]["steps"] == 300 and resolved["run"]["selection"] == "random"
     assert resolved["world"]["width"] == 500.0
     assert p.stderr == ""  # not a terminal: no progress bar
+
+
+@pytest.mark.parametrize("task, loss", [("foraging", 0.0), ("navigation", 0.0),
+                                        ("foraging", 0.2)])
+def test_the_compiled_tick_equals_the_distributed_tick_order(task, loss):
+    """Simulation.step (its compiled middle, swarmevo/tick.py, and World.advance) against the
+    cores stepped one call at a time as the distributed mode does (split_run), in an arena crowded
+    enough that the pair buffers and the robots' pools grow (the compiled call's resumes)."""
+    base = small(task, "rank", loss, robots=40, steps=900).to_dict()
+    cfg = config_from_dict({**base, "world": {"width": 260.0, "height": 200.0, "food": 30},
+                            "comms": {**base["comms"], "range": 400.0},
+                            "robot": {"evaluation_ticks": 200, "evaluation_jitter": 190,
+                                      "listening_ticks": 150}})
+    sim = Simulation(cfg)
+    records = sim.advance(cfg.run.steps)
+    want, genomes = split_run(cfg, cfg.run.robots)
+    assert sorted(records, key=lambda r: (r.end_tick, r.robot)) == want
+    assert np.array_equal(sim.genomes, genomes)
+    if loss == 0.0:  # the broker routed in the compiled call, and its buffers grew
+        assert sim._middle.route and sim._middle._senders.size > 4 * cfg.run.robots
+    assert sim.robots.heard_sender.shape[1] > RobotBatch.HEARD_CAPACITY

@@ -155,3 +155,24 @@ def test_walls_are_relative_to_arena_size():
     small = arena.walls(WorldConfig(width=700, height=400))
     big = arena.walls(WorldConfig())
     np.testing.assert_allclose(small * 2, big)
+
+
+def test_the_respawn_buffer_size_changes_nothing(monkeypatch, rng):
+    """Food is put back with uniforms from a look-ahead buffer of the world's generator
+    (world/update.py); a buffer of two (refilled before every attempt, as if each attempt drew
+    rng.random(2)) and the default one give the same food, through many refills mid-tick."""
+    import world.core
+
+    def run():
+        cfg = WorldConfig(width=300, height=200, food=60)
+        world = World(cfg, 30, FORAGING, np.random.default_rng(7))
+        moves = np.random.default_rng(8)
+        for _ in range(400):
+            world.step(moves.uniform(-1, 1, (30, 2)))
+        return world.food.copy(), world.collected_total
+
+    default = run()
+    monkeypatch.setattr(world.core, "UNIFORMS", 2)
+    food, taken = run()
+    assert taken == default[1] > 30
+    assert np.array_equal(food, default[0])
