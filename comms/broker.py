@@ -6,12 +6,12 @@ robot in range at send time and is delivered L ticks later to those of them that
 listening then; with jitter J each (sender, receiver) delivery waits L + U{0..J} ticks, drawn
 at send time (one integer per in-range pair, in order). The deliveries due at a tick are
 processed in (send tick, sender, receiver) order. Loss is drawn per delivery at delivery time,
-from the broker's own generator: independent (one random() per due delivery), or bursty
-(Gilbert–Elliott, one two-state chain per (sender, receiver) link, stepped once per delivery
-attempt on that link: two random() per due delivery, the state's then the drop's). A link's
-chain starts, at its first attempt, in a state drawn from the chain's stationary distribution,
-so the long-run drop rate is `CommsConfig.burst_loss_rate` from the first attempt on. The link
-states take n_robots² bytes.
+from the broker's own generator (read ahead when there is no jitter: Broker.refill):
+independent (one random() per due delivery), or bursty (Gilbert–Elliott, one two-state chain
+per (sender, receiver) link, stepped once per delivery attempt on that link: two random() per
+due delivery, the state's then the drop's). A link's chain starts, at its first attempt, in a
+state drawn from the chain's stationary distribution, so the long-run drop rate is
+`CommsConfig.burst_loss_rate` from the first attempt on. The link states take n_robots² bytes.
 """
 
 from typing import NamedTuple
@@ -72,27 +72,38 @@ def in_range_pairs(broadcasting: np.ndarray, positions: np.ndarray, receiving: n
 
 
 @kernel
-def burst_drops(states: np.ndarray, senders: np.ndarray, receivers: np.ndarray,
-                u: np.ndarray, p_good_bad: float, p_bad_good: float, loss_good: float,
-                loss_bad: float, bad_share: float) -> np.ndarray:
-    """Gilbert–Elliott drops for due deliveries in order; `states` (n x n int8: -1 unseen,
-    0 good, 1 bad) is updated in place; u holds two uniforms per delivery."""
-    m = senders.shape[0]
-    dropped = np.zeros(m, dtype=np.bool_)
-    for k in range(m):
-        s = senders[k]
-        r = receivers[k]
-        state = states[s, r]
-        a = u[2 * k]
-        if state < 0:
-            state = 1 if a < bad_share else 0
-        elif state == 0:
-            state = 1 if a < p_good_bad else 0
+def drops(burst: bool, states: np.ndarray, senders: np.ndarray, receivers: np.ndarray,
+          u: np.ndarray, loss: float, p_good_bad: float, p_bad_good: float, loss_good: float,
+          loss_bad: float, bad_share: float, dropped: np.ndarray) -> int:
+    """Which due deliveries (in order) are lost, into dropped[:m]; returns how many. Independent
+    loss takes one uniform per delivery (lost when u[k] < loss); Gilbert–Elliott (`burst`) two,
+    the state's then the drop's, with `states` (n x n int8: -1 unseen, 0 good, 1 bad) updated in
+    place."""
+    lost = 0
+    for k in range(senders.shape[0]):
+        if burst:
+            s = senders[k]
+            r = receivers[k]
+            state = states[s, r]
+            a = u[2 * k]
+            if state < 0:
+                state = 1 if a < bad_share else 0
+            elif state == 0:
+                state = 1 if a < p_good_bad else 0
+            else:
+                state = 0 if a < p_bad_good else 1
+            states[s, r] = state
+            d = u[2 * k + 1] < (loss_bad if state == 1 else loss_good)
         else:
-            state = 0 if a < p_bad_good else 1
-        states[s, r] = state
-        dropped[k] = u[2 * k + 1] < (loss_bad if state == 1 else loss_good)
-    return dropped
+            d = u[k] < loss
+        dropped[k] = d
+        if d:
+            lost += 1
+    return lost
+
+
+LOOKAHEAD = 1024
+"""Uniforms the broker draws ahead from its generator at a time (with no jitter, see Broker)."""
 
 
 class Broker:
@@ -115,6 +126,15 @@ class Broker:
         self.burst = config.loss_model == "burst"
         self.link_states = np.full((n_robots, n_robots) if self.burst else (0, 0), -1,
                                    dtype=np.int8)
+        self.draws = 2 if self.burst else 1 if config.loss > 0.0 else 0
+        """Uniforms the loss model takes per due delivery."""
+        self.loss_params = np.array([config.loss, config.burst_p_good_bad, config.burst_p_bad_good,
+                                     config.burst_loss_good, config.burst_loss_bad,
+                                     config.burst_bad_share])
+        """drops' parameters after u, in its order."""
+        self.uniforms = np.zeros(LOOKAHEAD)
+        self.cursor = np.array([LOOKAHEAD], dtype=np.int64)
+        """uniforms[cursor[0]:] are drawn and not read yet (none before the first loss draw)."""
 
     @property
     def broadcasts(self) -> int:
@@ -133,11 +153,35 @@ class Broker:
 
     @property
     def direct(self) -> bool:
-        """Whether routing a tick is in_range_pairs and nothing else: no latency, no jitter, no
-        loss, so no queue and no draw from the broker's generator. The inline runner then routes
-        in its compiled tick (swarmevo/tick.py), which adds to `counts` what route() would."""
-        c = self.config
-        return c.latency == 0 and c.jitter == 0 and not self.burst and c.loss == 0.0
+        """Whether routing a tick needs no queue (no latency, no jitter): in_range_pairs, then
+        drops on uniforms read ahead. The inline runner then routes in its compiled tick
+        (swarmevo/tick.py), which adds to `counts` and sets `lost_pairs` as route() would."""
+        return self.config.latency == 0 and self.config.jitter == 0
+
+    def refill(self, need: int) -> None:
+        """At least `need` uniforms unread in `uniforms`, the unread ones first.
+
+        With no jitter the loss draws are the only draws from the broker's generator, so they
+        are read ahead, LOOKAHEAD at a time (rng.random(out=...)): the deliveries see the same
+        doubles, in the same order, as rng.random(m) per tick would give them."""
+        c = int(self.cursor[0])
+        left = self.uniforms.size - c
+        if left >= need:
+            return
+        unread = self.uniforms[c:].copy()
+        if need > self.uniforms.size:
+            self.uniforms = np.zeros(need)
+        self.uniforms[:left] = unread
+        self.rng.random(out=self.uniforms[left:])
+        self.cursor[0] = 0
+
+    def _uniforms(self, need: int) -> np.ndarray:
+        if self.config.jitter:  # the jitter draws interleave: no reading ahead
+            return self.rng.random(need)
+        self.refill(need)
+        c = int(self.cursor[0])
+        self.cursor[0] = c + need
+        return self.uniforms[c:c + need]
 
     def _pairs(self, broadcasting: np.ndarray, positions: np.ndarray,
                receiving: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -181,18 +225,12 @@ class Broker:
         return self._apply_loss(_select_rows(due, listening[due.receivers]))
 
     def _apply_loss(self, due: Deliveries) -> Deliveries:
-        c = self.config
-        dropped = None
-        if due.receivers.size:
-            if self.burst:
-                dropped = burst_drops(self.link_states, due.senders, due.receivers,
-                                      self.rng.random(2 * due.receivers.size),
-                                      c.burst_p_good_bad, c.burst_p_bad_good, c.burst_loss_good,
-                                      c.burst_loss_bad, c.burst_bad_share)
-            elif c.loss > 0.0:
-                dropped = self.rng.random(due.receivers.size) < c.loss
-        if dropped is not None:
-            self.counts[2] += int(dropped.sum())
+        m = due.receivers.size
+        if m and self.draws:
+            dropped = np.empty(m, dtype=np.bool_)
+            self.counts[2] += drops(self.burst, self.link_states, due.senders, due.receivers,
+                                    self._uniforms(m * self.draws), *self.loss_params.tolist(),
+                                    dropped)
             self.lost_pairs = (due.senders[dropped], due.receivers[dropped])
             due = _select_rows(due, ~dropped)
         elif self.lost_pairs[0].size:

@@ -8,20 +8,21 @@ phase bookkeeping (robot/medea.advance), the broker's in-range pairs (comms/brok
 and their genomes taken into the listeners' pools (robot/medea.hear), and the commands as the
 bodies' velocities (world/sensors.command_velocities); on a tick when no robot changes phase,
 also the behaviour sums of the last action (robot/behaviour.observe: begin's, which then skips
-them; they read nothing the phase changes write). `act_route_command` calls those kernels, the
-compiled functions the cores call one at a time, so one Python-to-numba crossing replaces
-seven and the broker's rows are never copied out to Python.
+them; they read nothing the phase changes write); with a lossy broker, the deliveries lost
+(comms/broker.drops, on the uniforms the broker reads ahead) between the pairs and the intake.
+`act_route_command` calls those kernels, the compiled functions the cores call one at a time,
+so one Python-to-numba crossing replaces seven and the broker's rows are never copied out to
+Python.
 
-When the broker is not `direct` (latency, jitter or loss: a queue and draws from its generator)
-the broker routes in Python as in the distributed mode, and only act and advance are compiled
-here.
+When the broker is not `direct` (latency or jitter: a queue of deliveries) the broker routes in
+Python as in the distributed mode, and only act and advance are compiled here.
 """
 
 import numpy as np
 
 from comms import broker as broker_core
 from comms import jit
-from comms.broker import Broker, Deliveries, in_range_pairs
+from comms.broker import Broker, Deliveries, drops, in_range_pairs
 from comms.generation import GenerationRecord
 from comms.jit import kernel
 from comms.tasks import N_RAYS
@@ -37,13 +38,15 @@ act = compiled(controller.act)
 advance = compiled(medea.advance)
 hear = compiled(medea.hear)
 
-ACT, PAIRS, HEAR = 0, 1, 2
+ACT, PAIRS, LOSS = range(3)
 """Where act_route_command starts: from the controller; from the pairs (their buffers were too
-small); from delivery out[FIRST] of the pairs found (a listener's pool was full)."""
-DONE, PAIRS_FULL, HEARD_FULL = 0, 1, 2
+small); from the losses (the broker's uniforms ran short). After HEARD_FULL (a listener's pool
+was full) the batch itself takes the deliveries from out[FIRST] on (RobotBatch.take)."""
+DONE, PAIRS_FULL, UNIFORMS_SHORT, HEARD_FULL = range(4)
 """act_route_command's results."""
-COUNT, FIRST, REJECTED = range(3)
-"""act_route_command's out entries: pairs in range, the next delivery to take, rejections."""
+COUNT, FIRST, REJECTED, LOST = range(4)
+"""act_route_command's out entries: deliveries (pairs in range, then those kept), the next
+delivery to take, rejections, deliveries lost."""
 
 
 @kernel(depends=(behaviour, broker_core, controller, medea, sensors))
@@ -60,14 +63,19 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
                       heard_generation: np.ndarray, heard_fitness: np.ndarray,
                       heard_genome: np.ndarray, heard_n: np.ndarray, n_genes: int,
                       heading: np.ndarray, max_speed: float, max_turn: float, v_t_min: float,
-                      velocities: np.ndarray, tally: np.ndarray, out: np.ndarray) -> int:
+                      velocities: np.ndarray, burst: bool, draws: int, link_states: np.ndarray,
+                      uniforms: np.ndarray, cursor: np.ndarray, loss_params: np.ndarray,
+                      dropped: np.ndarray, lost_senders: np.ndarray, lost_receivers: np.ndarray,
+                      tally: np.ndarray, out: np.ndarray) -> int:
     """observe unless `observed` (the behaviour sums), act and advance (the robots' arrays,
     RobotBatch's); with `route`, the broadcasts of the evaluating robots paired with the
     listening robots in range (sender-major, the rows route() would deliver: receivers, senders,
-    and the senders' generation, fitness and genome gathered into pair_*), taken by hear, then
-    the commands as velocities (World.command), the broadcasts and deliveries added to `tally`
-    (the broker's counts) and the rejections to counts[2]. Returns DONE, PAIRS_FULL or
-    HEARD_FULL (out: COUNT, FIRST, REJECTED)."""
+    and the senders' generation, fitness and genome gathered into pair_*); when the loss model
+    draws (`draws` uniforms a delivery, the broker's), those lost moved out to lost_* and the
+    rest kept in order; the broadcasts, deliveries and losses added to `tally` (the broker's
+    counts); the deliveries kept taken by hear (rejections added to counts[2]); then the
+    commands as velocities (World.command). Returns DONE, PAIRS_FULL, UNIFORMS_SHORT or
+    HEARD_FULL (out: COUNT, FIRST, REJECTED, LOST)."""
     if stage == ACT:
         if not observed:
             observe(sums, credited, readings, n_sensors, n_obstacle, robot_max_speed,
@@ -77,6 +85,7 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
         out[COUNT] = 0
         out[FIRST] = 0
         out[REJECTED] = 0
+        out[LOST] = 0
         if not route:
             return DONE
     if stage <= PAIRS:
@@ -91,7 +100,34 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
             pair_fitness[d] = fitness[s]
             pair_genomes[d, :] = genomes[s]
         out[COUNT] = count
-        out[FIRST] = 0
+    if stage <= LOSS:
+        count = out[COUNT]
+        if draws > 0 and count > 0:
+            c = cursor[0]
+            if c + count * draws > uniforms.shape[0]:
+                return UNIFORMS_SHORT
+            cursor[0] = c + count * draws
+            lost = drops(burst, link_states, senders[:count], receivers[:count],
+                         uniforms[c:c + count * draws], loss_params[0], loss_params[1],
+                         loss_params[2], loss_params[3], loss_params[4], loss_params[5],
+                         dropped[:count])
+            kept = 0
+            for d in range(count):
+                if dropped[d]:
+                    lost_senders[d - kept] = senders[d]
+                    lost_receivers[d - kept] = receivers[d]
+                    continue
+                senders[kept] = senders[d]
+                receivers[kept] = receivers[d]
+                pair_generation[kept] = pair_generation[d]
+                pair_fitness[kept] = pair_fitness[d]
+                pair_genomes[kept, :] = pair_genomes[d]
+                kept += 1
+            out[COUNT] = kept
+            out[LOST] = lost
+        tally[0] += counts[0]
+        tally[1] += out[COUNT]
+        tally[2] += out[LOST]
     count = out[COUNT]
     if count > 0:
         full, rejected = hear(local_of, receivers[:count], senders[:count],
@@ -103,8 +139,6 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
             out[FIRST] = full
             return HEARD_FULL
     counts[2] += out[REJECTED]
-    tally[0] += counts[0]
-    tally[1] += count
     command_velocities(actions, heading, max_speed, max_turn, v_t_min, velocities)
     return DONE
 
@@ -118,7 +152,7 @@ class CompiledTick:
         self.robots, self.broker, self.world = robots, broker, world
         self.route = broker.direct
         self._listening = np.zeros(world.n, dtype=np.bool_)
-        self._out = np.zeros(3, dtype=np.int64)
+        self._out = np.zeros(4, dtype=np.int64)
         self._routed = Deliveries.empty(robots.n_genes)
         self._allocate(4 * world.n)
 
@@ -128,15 +162,18 @@ class CompiledTick:
         self._generation = np.zeros(pairs, dtype=np.int64)
         self._fitness = np.zeros(pairs)
         self._genomes = np.zeros((pairs, self.robots.n_genes))
+        self._dropped = np.zeros(pairs, dtype=np.bool_)
+        self._lost_senders = np.zeros(pairs, dtype=np.int64)
+        self._lost_receivers = np.zeros(pairs, dtype=np.int64)
         self._bind()
 
     def _bind(self) -> None:
         """act_route_command's arguments after `stage` and `observed` (arrays the cores update in
-        place; bound again when the pair buffers or the robots' pools are replaced by larger
-        ones)."""
-        r, w = self.robots, self.world
+        place; bound again when the pair buffers, the robots' pools or the broker's uniforms are
+        replaced by larger ones)."""
+        r, w, b = self.robots, self.world, self.broker
         c = w.config
-        self._pools = r.heard_sender
+        self._pools, self._uniforms = r.heard_sender, b.uniforms
         self._args = (
             self.route, r.behaviour, N_RAYS, r.max_speed, r.max_turn, r.genomes, w.readings,
             r.previous_t, r.previous_r, r.actions, r.evaluating, r.n_sensors, r.remaining,
@@ -144,8 +181,9 @@ class CompiledTick:
             self._listening, self.broker.config.range, self._senders, self._receivers,
             r.generation, r.fitness, self._generation, self._fitness, self._genomes, r.local_of,
             r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome, r.heard_n,
-            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities,
-            self.broker.counts, self._out)
+            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities, b.burst,
+            b.draws, b.link_states, b.uniforms, b.cursor, b.loss_params, self._dropped,
+            self._lost_senders, self._lost_receivers, b.counts, self._out)
         self._call = jit.bound(act_route_command, ACT, False, *self._args)
 
     @property
@@ -161,22 +199,32 @@ class CompiledTick:
     def run(self, tick: int) -> list[GenerationRecord]:
         """One tick up to pymunk's step: RobotBatch.begin, then act_route_command (or act and
         advance compiled, the broker in Python). Returns the generations finished."""
-        r, w, out = self.robots, self.world, self._out
+        r, w, b, out = self.robots, self.world, self.broker, self._out
         due = r.counts[1] > 0
         finished = r.begin(tick, w.readings, w.collected, behaviour=due)
         if r.heard_sender is not self._pools:
             self._bind()
         result = self._call(ACT, bool(due), *self._args)
-        while result == PAIRS_FULL:
-            self._allocate(2 * self._senders.size)
-            result = self._call(PAIRS, True, *self._args)
+        while result == PAIRS_FULL or result == UNIFORMS_SHORT:
+            if result == PAIRS_FULL:
+                self._allocate(2 * self._senders.size)
+                result = self._call(PAIRS, True, *self._args)
+            else:
+                b.refill(int(out[COUNT]) * b.draws)
+                if b.uniforms is not self._uniforms:
+                    self._bind()
+                result = self._call(LOSS, True, *self._args)
         if not self.route:
             self._route_in_python(tick)
-        elif result == HEARD_FULL:  # the batch grows the pool and goes on from out[FIRST]
+            return finished
+        if b.draws:  # what route() leaves in lost_pairs
+            k = int(out[LOST])
+            if k or b.lost_pairs[0].size:
+                b.lost_pairs = (self._lost_senders[:k].copy(), self._lost_receivers[:k].copy())
+        if result == HEARD_FULL:  # the batch grows the pool and goes on from out[FIRST]
             k = int(out[COUNT])
             r.take((self._receivers[:k], self._senders[:k], self._generation[:k],
                     self._fitness[:k], self._genomes[:k]), int(out[FIRST]), int(out[REJECTED]))
-            self.broker.counts[:2] += (r.n_evaluating, k)
             w.command(r.actions)
         return finished
 

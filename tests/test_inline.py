@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from analysis.rundir import GENERATION_COLUMNS
-from comms import random_streams
+from comms import broker, random_streams
 from robot.medea import RobotBatch
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
@@ -147,15 +147,19 @@ def test_cli_inline_run_with_config_file_and_overrides(tmp_path):
     assert p.stderr == ""  # not a terminal: no progress bar
 
 
-@pytest.mark.parametrize("task, loss", [("foraging", 0.0), ("navigation", 0.0),
-                                        ("foraging", 0.2)])
-def test_the_compiled_tick_equals_the_distributed_tick_order(task, loss):
+@pytest.mark.parametrize("task, comms", [
+    ("foraging", {}), ("navigation", {}), ("foraging", {"loss": 0.2}),
+    ("navigation", {"loss_model": "burst", "burst_loss_bad": 0.7}),
+    ("foraging", {"latency": 2, "loss": 0.1})])
+def test_the_compiled_tick_equals_the_distributed_tick_order(task, comms, monkeypatch):
     """Simulation.step (its compiled middle, swarmevo/tick.py, and World.advance) against the
     cores stepped one call at a time as the distributed mode does (split_run), in an arena crowded
-    enough that the pair buffers and the robots' pools grow (the compiled call's resumes)."""
-    base = small(task, "rank", loss, robots=40, steps=900).to_dict()
+    enough that the pair buffers, the robots' pools and the broker's uniforms read ahead grow
+    (the compiled call's resumes); with latency the broker routes in Python."""
+    monkeypatch.setattr(broker, "LOOKAHEAD", 16)  # many refills, and a buffer that grows
+    base = small(task, "rank", robots=40, steps=900).to_dict()
     cfg = config_from_dict({**base, "world": {"width": 260.0, "height": 200.0, "food": 30},
-                            "comms": {**base["comms"], "range": 400.0},
+                            "comms": {**base["comms"], "range": 400.0, **comms},
                             "robot": {"evaluation_ticks": 200, "evaluation_jitter": 190,
                                       "listening_ticks": 150}})
     sim = Simulation(cfg)
@@ -163,6 +167,9 @@ def test_the_compiled_tick_equals_the_distributed_tick_order(task, loss):
     want, genomes = split_run(cfg, cfg.run.robots)
     assert sorted(records, key=lambda r: (r.end_tick, r.robot)) == want
     assert np.array_equal(sim.genomes, genomes)
-    if loss == 0.0:  # the broker routed in the compiled call, and its buffers grew
-        assert sim._middle.route and sim._middle._senders.size > 4 * cfg.run.robots
     assert sim.robots.heard_sender.shape[1] > RobotBatch.HEARD_CAPACITY
+    assert sim._middle.route == ("latency" not in comms)
+    if sim._middle.route:  # the broker routed in the compiled call, and its buffers grew
+        assert sim._middle._senders.size > 4 * cfg.run.robots
+        if comms:
+            assert sim.broker.lost > 0 and sim.broker.uniforms.size > 16
