@@ -4,10 +4,10 @@ Steps an inline Simulation (50 robots, the study's settings) once with the world
 as built (world/core.py) and once per variant of one step setting, changed on the space after
 construction: the solver's iterations, collision slop, bias and persistence, the spatial hash
 instead of the bounding-box tree. Per variant: the median and minimum microseconds of
-Space.step per tick (the runs interleaved in chunks, so the machine's load hits all alike), the
-first tick at which the robots' poses differ from the default run's, and whether the
-generations finished are the same. Only a variant that changes nothing is a speed-up the records
-allow.
+Chipmunk's step (cpSpaceStep, which Space.step calls) per tick (the runs interleaved in chunks,
+so the machine's load hits all alike), the first tick at which the robots' poses differ from
+the default run's, and whether the generations finished are the same. Only a variant that
+changes nothing is a speed-up the records allow.
 
     python bench/pymunk_settings.py [--ticks 20000] [--tasks navigation,foraging]
 """
@@ -50,14 +50,17 @@ class Run:
         self.step_us: list[float] = []
         self.records = []
         self.poses: list[np.ndarray] = []
-        step = space.step
+        bodies = self.sim.world._bodies  # world/bodies.py calls Chipmunk's cpSpaceStep itself
+        calls = list(bodies._calls)
+        step = calls[1]
 
-        def timed(dt: float) -> None:
+        def timed(cp_space, dt: float) -> None:
             start = time.perf_counter()
-            step(dt)
+            step(cp_space, dt)
             self.step_us.append(1e6 * (time.perf_counter() - start))
 
-        space.step = timed
+        calls[1] = timed
+        bodies._calls = tuple(calls)
 
     def advance(self, ticks: int, keep_every: int) -> None:
         for _ in range(ticks):
@@ -81,7 +84,7 @@ def main() -> None:
                 runs[name].advance(args.chunk, 1)
         base = runs[names[0]]
         print(f"\n{task}, {args.ticks} ticks\n")
-        print("| setting | Space.step median us | min us | poses differ from tick | generations |")
+        print("| setting | step median us | min us | poses differ from tick | generations |")
         print("|---|---|---|---|---|")
         for name, run in runs.items():
             differ = next((t + 1 for t, (a, b) in enumerate(zip(base.poses, run.poses,
