@@ -51,6 +51,18 @@ def listening(endpoint: str) -> bool:
         return False
 
 
+def run_router(out: Path) -> tuple[str, str]:
+    """(run id, endpoint) of the launcher run writing `out`, once its world's router listens
+    (from the world's line in logs/commands.txt)."""
+    commands = out / "logs" / "commands.txt"
+    wait_for(lambda: commands.exists() and commands.read_text().count("\n"), 60,
+             "the world's command line")
+    first = commands.read_text().split()
+    run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
+    wait_for(lambda: listening(endpoint), 60, "the world's router")
+    return run_id, endpoint
+
+
 def node_process(out: Path, module: str, ids: str | None = None) -> tuple[int, list[str]]:
     """(pid, command line) of the running node `python -m module` (the robot process --ids
     `ids`) of the run writing `out`."""

@@ -30,7 +30,7 @@ from comms import protocol as P
 from comms.session import BLOCK, open_session
 from comms.tasks import NAVIGATION
 from swarmevo.config import config_from_dict
-from tests.helpers import listening, telemetry, wait_for
+from tests.helpers import run_router, telemetry
 
 ROBOTS, STEPS = 4, 3000
 G, S = NAVIGATION.genome_size, NAVIGATION.n_sensors
@@ -140,15 +140,10 @@ def test_every_bad_payload_lands_in_its_documented_counter_on_every_node(tmp_pat
         [sys.executable, "-m", "swarmevo", "run", "--mode", "distributed", "--config", str(conf),
          "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    commands = out / "logs" / "commands.txt"
     stats: dict[str, dict] = {}
     try:
-        wait_for(lambda: commands.exists() and commands.read_text().count("\n"), 60,
-                 "the world's command line")
-        first = commands.read_text().split()
-        run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
+        run_id, endpoint = run_router(out)
         keys = P.KeyExprs(run_id)
-        wait_for(lambda: listening(endpoint), 60, "the world's router")
         session = open_session("client", [endpoint])
         try:
             ticking = threading.Event()

@@ -26,9 +26,9 @@ from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from tests.helpers import (
     connected,
-    listening,
     node_credential,
     node_process,
+    run_router,
     telemetry,
     twin,
     wait_for,
@@ -53,16 +53,11 @@ def test_forged_robot_and_world_messages_change_nothing(tmp_path, security):
     proc = subprocess.Popen([sys.executable, "-m", "swarmevo", "run", "--config", str(conf),
                              "--out", str(out), "--quiet"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    commands = out / "logs" / "commands.txt"
     forged = {"ticks": 0}
     twins: list[zenoh.Session] = []
     try:
-        wait_for(lambda: commands.exists() and commands.read_text().count("\n"), 60,
-                 "the world's command line")
-        first = commands.read_text().split()
-        run_id, endpoint = first[first.index("--run-id") + 1], first[first.index("--listen") + 1]
+        run_id, endpoint = run_router(out)
         keys = P.KeyExprs(run_id)
-        wait_for(lambda: listening(endpoint), 60, "the world's router")
         if acl:
             with pytest.raises(zenoh.ZError):  # no credential: not even a session
                 open_session("client", [endpoint]).close()
