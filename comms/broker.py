@@ -6,12 +6,13 @@ robot in range at send time and is delivered L ticks later to those of them that
 listening then; with jitter J each (sender, receiver) delivery waits L + U{0..J} ticks, drawn
 at send time (one integer per in-range pair, in order). The deliveries due at a tick are
 processed in (send tick, sender, receiver) order. Loss is drawn per delivery at delivery time,
-from the broker's own generator (read ahead when there is no jitter: Broker.refill):
-independent (one random() per due delivery), or bursty (Gilbert–Elliott, one two-state chain
-per (sender, receiver) link, stepped once per delivery attempt on that link: two random() per
-due delivery, the state's then the drop's). A link's chain starts, at its first attempt, in a
-state drawn from the chain's stationary distribution, so the long-run drop rate is
-`CommsConfig.burst_loss_rate` from the first attempt on. The link states take n_robots² bytes.
+from the broker's own generator (read ahead when there is no jitter: Broker.refill), one
+random() per due delivery: independent (lost when it is below `loss`), or bursty (Gilbert: one
+two-state chain per (sender, receiver) link, running on the tick clock, whose state is drawn at
+each delivery attempt on the link from the state at its previous attempt, k ticks earlier: bad,
+so lost, with probability loss + (s - loss) * lam**k; CommsConfig.burst_lambda). A link's chain
+starts, at its first attempt, in a state drawn from its stationary distribution, so the drop
+rate is `loss` from the first attempt on. The link states take 9 * n_robots² bytes.
 """
 
 from typing import NamedTuple
@@ -72,28 +73,24 @@ def in_range_pairs(broadcasting: np.ndarray, positions: np.ndarray, receiving: n
 
 
 @kernel
-def drops(burst: bool, states: np.ndarray, senders: np.ndarray, receivers: np.ndarray,
-          u: np.ndarray, loss: float, p_good_bad: float, p_bad_good: float, loss_good: float,
-          loss_bad: float, bad_share: float, dropped: np.ndarray) -> int:
-    """Which due deliveries (in order) are lost, into dropped[:m]; returns how many. Independent
-    loss takes one uniform per delivery (lost when u[k] < loss); Gilbert–Elliott (`burst`) two,
-    the state's then the drop's, with `states` (n x n int8: -1 unseen, 0 good, 1 bad) updated in
-    place."""
+def drops(burst: bool, states: np.ndarray, attempted: np.ndarray, tick: int, senders: np.ndarray,
+          receivers: np.ndarray, u: np.ndarray, loss: float, lam: float,
+          dropped: np.ndarray) -> int:
+    """Which due deliveries (in order) are lost, into dropped[:m]; returns how many; one uniform
+    u[k] per delivery. Independent loss: lost when u[k] < loss. Burst (`burst`): the link's state
+    now, drawn from its state at its last attempt (`states`, n x n int8: -1 never attempted,
+    0 good, 1 bad; `attempted`, n x n int64: that attempt's tick), bad when
+    u[k] < loss + (state - loss) * lam**(tick - attempted); a bad link drops. Both updated."""
     lost = 0
     for k in range(senders.shape[0]):
         if burst:
             s = senders[k]
             r = receivers[k]
             state = states[s, r]
-            a = u[2 * k]
-            if state < 0:
-                state = 1 if a < bad_share else 0
-            elif state == 0:
-                state = 1 if a < p_good_bad else 0
-            else:
-                state = 0 if a < p_bad_good else 1
-            states[s, r] = state
-            d = u[2 * k + 1] < (loss_bad if state == 1 else loss_good)
+            p_bad = loss if state < 0 else loss + (state - loss) * lam ** (tick - attempted[s, r])
+            d = u[k] < p_bad
+            states[s, r] = 1 if d else 0
+            attempted[s, r] = tick
         else:
             d = u[k] < loss
         dropped[k] = d
@@ -124,13 +121,12 @@ class Broker:
         """[broadcasts, deliveries, lost] so far (the properties of those names read them)."""
         self.lost_pairs: tuple[np.ndarray, np.ndarray] = (self._empty.senders, self._empty.senders)
         self.burst = config.loss_model == "burst"
-        self.link_states = np.full((n_robots, n_robots) if self.burst else (0, 0), -1,
-                                   dtype=np.int8)
-        self.draws = 2 if self.burst else 1 if config.loss > 0.0 else 0
+        links = (n_robots, n_robots) if self.burst else (0, 0)
+        self.link_states = np.full(links, -1, dtype=np.int8)
+        self.link_attempted = np.zeros(links, dtype=np.int64)
+        self.draws = 1 if self.burst or config.loss > 0.0 else 0
         """Uniforms the loss model takes per due delivery."""
-        self.loss_params = np.array([config.loss, config.burst_p_good_bad, config.burst_p_bad_good,
-                                     config.burst_loss_good, config.burst_loss_bad,
-                                     config.burst_bad_share])
+        self.loss_params = np.array([config.loss, config.burst_lambda if self.burst else 0.0])
         """drops' parameters after u, in its order."""
         self.uniforms = np.zeros(LOOKAHEAD)
         self.cursor = np.array([LOOKAHEAD], dtype=np.int64)
@@ -203,10 +199,10 @@ class Broker:
         if latency == 0 and jitter == 0:
             senders, receivers = self._pairs(broadcasting, positions, listening)
             if senders.size == 0:
-                return self._apply_loss(self._empty)
+                return self._apply_loss(self._empty, tick)
             due = Deliveries(receivers.copy(), senders.copy(), generation[senders],
                              fitness[senders], genomes[senders])
-            return self._apply_loss(due)
+            return self._apply_loss(due, tick)
         senders, receivers = self._pairs(broadcasting, positions, self._everyone)
         if senders.size:
             sent = Deliveries(receivers.copy(), senders.copy(), generation[senders],
@@ -220,17 +216,17 @@ class Broker:
                     self._queue.setdefault(t, []).append(_select_rows(sent, due_at == t))
         batches = self._queue.pop(tick, None)
         if not batches:
-            return self._apply_loss(self._empty)
+            return self._apply_loss(self._empty, tick)
         due = Deliveries(*(np.concatenate(parts) for parts in zip(*batches, strict=True)))
-        return self._apply_loss(_select_rows(due, listening[due.receivers]))
+        return self._apply_loss(_select_rows(due, listening[due.receivers]), tick)
 
-    def _apply_loss(self, due: Deliveries) -> Deliveries:
+    def _apply_loss(self, due: Deliveries, tick: int) -> Deliveries:
         m = due.receivers.size
         if m and self.draws:
             dropped = np.empty(m, dtype=np.bool_)
-            self.counts[2] += drops(self.burst, self.link_states, due.senders, due.receivers,
-                                    self._uniforms(m * self.draws), *self.loss_params.tolist(),
-                                    dropped)
+            self.counts[2] += drops(self.burst, self.link_states, self.link_attempted, tick,
+                                    due.senders, due.receivers, self._uniforms(m * self.draws),
+                                    *self.loss_params.tolist(), dropped)
             self.lost_pairs = (due.senders[dropped], due.receivers[dropped])
             due = _select_rows(due, ~dropped)
         elif self.lost_pairs[0].size:

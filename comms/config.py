@@ -10,35 +10,38 @@ class CommsConfig:
     """range: centre-to-centre distance a broadcast reaches; latency: ticks between a broadcast
     and its delivery; jitter: each delivery waits a further U{0..jitter} ticks.
 
-    loss_model "independent": each delivery is dropped with probability `loss`.
-    loss_model "burst" (Gilbert–Elliott): each (sender, receiver) link has a good/bad state that
-    moves good -> bad with `burst_p_good_bad` and bad -> good with `burst_p_bad_good` once per
-    delivery attempt on that link; the attempt is dropped with `burst_loss_good` or
-    `burst_loss_bad` for the state it is in. `loss` must then be 0 (it does not apply)."""
+    `loss` is the mean share of deliveries lost, under either loss_model:
+    "independent": each delivery is dropped with probability `loss`.
+    "burst" (Gilbert): each (sender, receiver) link is a two-state Markov chain in time, one step
+    per tick, good (delivers) or bad (drops), in the bad state a share `loss` of the time, for
+    `burst_length` ticks on average at a stretch (the mean length of a run of losses on a link
+    attempted every tick). burst_length = 1 / (1 - loss) is independent loss; shorter alternates,
+    longer bursts. See `burst_chain`."""
 
     range: float = field(default=80.0, metadata={"min": 0.0, "max": 1e9})
     loss: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
     latency: int = field(default=0, metadata={"min": 0, "max": 1_000_000})
     jitter: int = field(default=0, metadata={"min": 0, "max": 1_000_000})
     loss_model: str = field(default="independent", metadata={"choices": LOSS_MODELS})
-    burst_p_good_bad: float = field(default=0.05, metadata={"min": 0.0, "max": 1.0})
-    burst_p_bad_good: float = field(default=0.25, metadata={"min": 0.0, "max": 1.0})
-    burst_loss_good: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
-    burst_loss_bad: float = field(default=1.0, metadata={"min": 0.0, "max": 1.0})
+    burst_length: float = field(default=10.0, metadata={"min": 1.0, "max": 1e9})
 
     def __post_init__(self) -> None:
-        if self.loss_model == "burst" and self.loss != 0.0:
-            raise ValueError(f"comms.loss: {self.loss!r} is not allowed with loss_model = "
-                             "\"burst\"; allowed: 0 (set burst_loss_good / burst_loss_bad)")
+        if self.loss_model != "burst":
+            return
+        if self.loss >= 1.0:
+            raise ValueError(f"comms.loss: {self.loss!r} is out of range with loss_model = "
+                             "\"burst\"; allowed: a number from 0 to below 1")
+        shortest = max(1.0, self.loss / (1.0 - self.loss))
+        if self.burst_length < shortest:
+            raise ValueError(f"comms.burst_length: {self.burst_length!r} is out of range for "
+                             f"comms.loss = {self.loss!r}; allowed: a number from {shortest!r} "
+                             "(the chain leaves the good state every tick) to 1e9")
 
     @property
-    def burst_bad_share(self) -> float:
-        """Stationary probability of the bad state (0 if the chain never moves)."""
-        moves = self.burst_p_good_bad + self.burst_p_bad_good
-        return self.burst_p_good_bad / moves if moves > 0 else 0.0
-
-    @property
-    def burst_loss_rate(self) -> float:
-        """Long-run drop rate of the burst model: the chain's stationary mix of the two rates."""
-        bad = self.burst_bad_share
-        return (1.0 - bad) * self.burst_loss_good + bad * self.burst_loss_bad
+    def burst_lambda(self) -> float:
+        """The burst chain's second eigenvalue, 1 - p_good_bad - p_bad_good: it leaves the bad
+        state with p_bad_good = 1 / burst_length a tick and the good state with
+        p_good_bad = p_bad_good * loss / (1 - loss) (so the bad state's stationary share is
+        `loss`). k ticks after being in state s (1 bad, 0 good) a link is bad with probability
+        loss + (s - loss) * burst_lambda**k."""
+        return 1.0 - 1.0 / (self.burst_length * (1.0 - self.loss))

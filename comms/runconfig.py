@@ -38,6 +38,9 @@ class RunConfig:
 
     `selection` names a method of robot.selection's registry, which comms cannot see: the one
     validator (swarmevo/config.py) checks it, for the CLI and, before it joins, every node.
+    crash_rate, crash_downtime, crash_restart: scheduled robot crashes (comms/faults.py): each
+    live robot fails with probability crash_rate a tick; with crash_restart it comes back
+    crash_downtime ticks later as a new life with a fresh random genome, else it stays down.
     `plugins` names modules (comma-separated) that every process of the run imports before it
     checks the rest of the run file, so that the selection methods and tasks they register are
     known everywhere."""
@@ -56,6 +59,9 @@ class RunConfig:
     router_in: str = field(default="world", metadata={"choices": ROUTER_HOSTS})
     start_timeout_s: float = field(default=120.0, metadata={"min": 1.0, "max": 3600.0})
     restart_robots: bool = False
+    crash_rate: float = field(default=0.0, metadata={"min": 0.0, "max": 1.0})
+    crash_downtime: int = field(default=200, metadata={"min": 1, "max": 2**32 - 2})
+    crash_restart: bool = True
     authenticate: bool = True
     message_tags: bool = False
     record: bool = True
@@ -64,9 +70,21 @@ class RunConfig:
     record_live: bool = False
     plugins: str = ""  # modules every process imports first (import_plugins)
 
+    def __post_init__(self) -> None:
+        if self.crash_rate > 0 and self.mode == "distributed" and self.robots_per_process > 1:
+            raise ValueError(f"run.robots_per_process: {self.robots_per_process} is not allowed "
+                             "with run.crash_rate > 0 (a scheduled crash kills its robot's "
+                             "process); allowed: 1, or 0 (chosen)")
+
     @property
     def lockstep(self) -> bool:
         return self.clock == "lockstep"
+
+    @property
+    def lives(self) -> bool:
+        """Whether a robot can live more than one life (restarts; comms/faults.py), so that
+        generations.csv names each row's life (`incarnation`)."""
+        return self.restart_robots or (self.crash_rate > 0 and self.crash_restart)
 
 
 NEUTRAL_KEYS = ("run.mode", "run.robots_per_process", "run.broker_in", "run.router_in",

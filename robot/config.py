@@ -28,6 +28,8 @@ class RobotConfig:
     navigation_reward: "signed" (the article's formula as written) or "forward" (v_t read as
     max(v_t, 0)); see NAVIGATION_REWARDS.
     isolated: "keep" (the article's variant) or "inactive" (mEDEA's); see ISOLATED.
+    broadcast_every: an evaluating robot broadcasts on its evaluation's first tick and every
+    broadcast_every-th tick after (1: every tick, the article's rule; robot/medea.phase_masks).
     """
 
     evaluation_ticks: int = field(default=2000, metadata={"min": 1, "max": 10_000_000})
@@ -39,6 +41,7 @@ class RobotConfig:
     gene_clip: float = field(default=0.0, metadata={"min": 0.0, "max": 1e6})
     navigation_reward: str = field(default="signed", metadata={"choices": NAVIGATION_REWARDS})
     isolated: str = field(default="keep", metadata={"choices": ISOLATED})
+    broadcast_every: int = field(default=1, metadata={"min": 1, "max": 10_000_000})
 
     def __post_init__(self) -> None:
         if self.evaluation_jitter >= self.evaluation_ticks:

@@ -46,6 +46,20 @@ def advance(remaining, evaluating, credited, due) -> tuple:
     return n_evaluating, n_due
 
 
+def phase_masks(tick, evaluating, alive, start_tick, every, broadcasting, receiving) -> int:
+    """Who broadcasts at `tick`: an evaluating robot, on the first tick of its evaluation and
+    every `every`-th tick after (robot.broadcast_every; 1: every tick, the article's rule); who
+    receives genomes: a live robot that is listening. Returns the broadcasters' number."""
+    n = 0
+    for i in range(len(evaluating)):
+        b = evaluating[i] and (tick - start_tick[i]) % every == 0
+        broadcasting[i] = b
+        receiving[i] = alive[i] and not evaluating[i]
+        if b:
+            n += 1
+    return n
+
+
 def hear(local_of, receivers, senders, generations, fit, genomes, evaluating, heard_sender,
          heard_generation, heard_fitness, heard_genome, heard_n, first, n_genes) -> tuple:
     """Genome intake: deliveries [first:] into `heard` of listening robots; one entry per
@@ -89,6 +103,10 @@ def hear(local_of, receivers, senders, generations, fit, genomes, evaluating, he
     return -1, rejected
 
 
+DOWN = 2**62
+"""The phase ticks left of a robot that is down: it never comes due."""
+
+
 class RobotBatch:
     """k robots with global ids `ids`, each with its own generator in `rngs` (same order).
 
@@ -118,15 +136,15 @@ class RobotBatch:
         self.n_sensors = self.task.n_sensors
         self.n_genes = self.task.genome_size
         self.compiled = compiled
+        kernels = (self.task.reward, controller.act, advance, hear, behaviour.observe,
+                   phase_masks)
         if compiled:
             from robot.jit import compiled as compile_kernel
 
-            self._reward, self._act, self._advance, self._hear, self._observe = (
-                compile_kernel(f) for f in (self.task.reward, controller.act, advance, hear,
-                                            behaviour.observe))
-        else:
-            self._reward, self._act, self._advance, self._hear, self._observe = (
-                self.task.reward, controller.act, advance, hear, behaviour.observe)
+            kernels = tuple(compile_kernel(f) for f in kernels)
+        (self._reward, self._act, self._advance, self._hear, self._observe,
+         self._masks) = kernels
+        self.every = config.broadcast_every
         total = max(self.ids) + 1 if n_robots_total is None else n_robots_total
         local_of = np.full(total, -1, dtype=np.int64)
         local_of[self.ids] = np.arange(k)
@@ -134,8 +152,7 @@ class RobotBatch:
         genomes = np.empty((k, self.n_genes))
         remaining = np.empty(k, dtype=np.int64)
         for i, rng in enumerate(self.rngs):
-            genomes[i] = rng.uniform(-config.init_range, config.init_range, self.n_genes)
-            remaining[i] = self._evaluation_length(rng)
+            genomes[i], remaining[i] = self._newborn(rng)
         self.local_of = self._store(local_of)
         self.genomes = self._store(genomes)
         self.remaining = self._store(remaining)
@@ -143,6 +160,10 @@ class RobotBatch:
         self.generation = self._store(np.zeros(k, dtype=np.int64))
         self.start_tick = self._store(np.zeros(k, dtype=np.int64))
         self.evaluating = self._store(np.ones(k, dtype=np.bool_))
+        self.alive = self._store(np.ones(k, dtype=np.bool_))
+        self.broadcasting = self._store(np.ones(k, dtype=np.bool_))
+        self.receiving = self._store(np.zeros(k, dtype=np.bool_))
+        """Who broadcast and who took genomes in the last step (phase_masks)."""
         self.credited = self._store(np.zeros(k, dtype=np.bool_))
         self.previous_t = self._store(np.zeros(k))
         self.previous_r = self._store(np.zeros(k))
@@ -173,8 +194,44 @@ class RobotBatch:
 
     @property
     def listening(self) -> np.ndarray:
-        """Mask of robots in their listening phase (after the last step)."""
-        return ~np.asarray(self.evaluating, dtype=bool)
+        """Mask of the live robots in their listening phase (after the last step)."""
+        return np.asarray(self.alive, dtype=bool) & ~np.asarray(self.evaluating, dtype=bool)
+
+    def _newborn(self, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+        """A new life's random genome and first evaluation length, drawn in that order."""
+        c = self.config
+        return rng.uniform(-c.init_range, c.init_range, self.n_genes), self._evaluation_length(rng)
+
+    def crash(self, i: int) -> None:
+        """Robot i (batch index) goes down before it acts this tick (comms/faults.py): still,
+        silent, deaf; its generation is never finished and its phase never ends."""
+        self.alive[i] = False
+        self.evaluating[i] = False
+        self.credited[i] = False
+        self.remaining[i] = DOWN
+        self.heard_n[i] = 0
+        n_due = int(self.counts[1])
+        due = [int(self.due[q]) for q in range(n_due) if self.due[q] != i]
+        for q, j in enumerate(due):
+            self.due[q] = j
+        self.counts[1] = len(due)
+
+    def restart(self, i: int, rng: np.random.Generator, tick: int) -> None:
+        """Robot i comes back at `tick` as a new life drawing from `rng`: a fresh genome and
+        phase, as its first life began (a restarted robot process makes the same)."""
+        self.rngs[i] = rng
+        genome, self.remaining[i] = self._newborn(rng)
+        self.genomes[i] = self._store(genome)
+        self.fitness[i] = 0.0
+        self.generation[i] = 0
+        self.start_tick[i] = tick
+        self.evaluating[i] = True
+        self.alive[i] = True
+        self.credited[i] = False
+        self.previous_t[i] = 0.0
+        self.previous_r[i] = 0.0
+        self.heard_n[i] = 0
+        self.behaviour[i] = self._store(np.zeros(behaviour.SLOTS))
 
     def _evaluation_length(self, rng: np.random.Generator) -> int:
         c = self.config
@@ -217,6 +274,8 @@ class RobotBatch:
                   self.evaluating, self.n_sensors)
         self.counts[0], self.counts[1] = self._advance(self.remaining, self.evaluating,
                                                        self.credited, self.due)
+        self._masks(tick, self.evaluating, self.alive, self.start_tick, self.every,
+                    self.broadcasting, self.receiving)
         return finished
 
     def begin(self, tick: int, readings, collected,
@@ -244,13 +303,13 @@ class RobotBatch:
             self._change_phase(int(self.due[q]), tick, finished)
         return finished
 
-    def outputs(self) -> tuple[list, list, list, list]:
-        """(actions, generation, fitness, evaluating) of the last step as Python lists, for
-        encoding; read only."""
+    def outputs(self) -> tuple[list, list, list, list, list]:
+        """(actions, generation, fitness, broadcasting, receiving) of the last step as Python
+        lists, for encoding; read only."""
         if self.compiled:
             return (self.actions.tolist(), self.generation.tolist(), self.fitness.tolist(),
-                    self.evaluating.tolist())
-        return self.actions, self.generation, self.fitness, self.evaluating
+                    self.broadcasting.tolist(), self.receiving.tolist())
+        return self.actions, self.generation, self.fitness, self.broadcasting, self.receiving
 
     def _change_phase(self, i: int, tick: int, finished: list[GenerationRecord]) -> None:
         if self.evaluating[i]:

@@ -6,6 +6,8 @@ deliveries, step the batch, publish TELEMETRY for finished generations, BROADCAS
 robots, then ACT for every robot, with flags saying what was sent.
 """
 
+import os
+import signal
 import time
 from functools import partial
 from typing import Any
@@ -13,7 +15,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from comms import auth, random_streams, runfile
+from comms import auth, faults, random_streams, runfile
 from comms import protocol as P
 from comms.account import Account
 from comms.runconfig import RunConfig
@@ -51,6 +53,17 @@ class RobotNode:
                                 [random_streams.robot_rng(run.seed, i, incarnation) for i in ids], n,
                                 compiled=len(ids) > SMALL_PROCESS, world=world)
         self.incarnation = incarnation
+        self.crash_at = None
+        """The tick this process crashes at, before acting (comms/faults.py; one robot a
+        process)."""
+        if run.crash_rate > 0:
+            if len(ids) != 1:
+                raise ValueError("--ids: one robot a process with run.crash_rate > 0")
+            schedule = faults.lives(run, ids[0])
+            if incarnation >= len(schedule):
+                raise ValueError(f"--incarnation {incarnation}: robot {ids[0]} has "
+                                 f"{len(schedule)} lives in this run's crash schedule")
+            self.crash_at = schedule[incarnation].crash
         self._keys = [signing(r) for r in ids] if signing else None
         self.local = {r: i for i, r in enumerate(ids)}
         self.senses: dict[int, list[P.Sense | None]] = {}
@@ -180,6 +193,8 @@ class RobotNode:
             np.concatenate([m.genomes for m in inboxes]))
 
     def _step(self, t: int, senses: list[P.Sense]) -> None:
+        if self.crash_at is not None and t >= self.crash_at:
+            os.kill(os.getpid(), signal.SIGKILL)  # the scheduled crash (comms/faults.py)
         b = self.batch
         finished = b.step_rows(t, [m.readings for m in senses], [m.collected for m in senses])
         self.last_tick = t
@@ -192,23 +207,23 @@ class RobotNode:
                      None if keys is None else keys[i])
             done.add(i)
         self.sent["telemetry"] += len(finished)
-        actions, generation, fitness, evaluating = b.outputs()
+        actions, generation, fitness, broadcasting, receiving = b.outputs()
         for i, r in enumerate(self.ids):
             key = None if keys is None else keys[i]
-            if evaluating[i]:
+            if broadcasting[i]:
                 auth.put(self.broadcast_pubs[i], P.encode_broadcast_raw(
                     t, r, generation[i], fitness[i], self._genome_bytes(i, generation[i])), key)
                 self.sent["broadcast"] += 1
                 flags = P.BROADCAST_SENT
             else:
-                flags = P.LISTENING
+                flags = P.LISTENING if receiving[i] else 0
             if i in done:
                 flags |= P.GENERATION_DONE
             action = actions[i]
             auth.put(self.act_pubs[i], P.encode_act(t, r, flags, action[0], action[1]), key)
         self.sent["act"] += len(self.ids)
         if t == self.steps - 1:
-            self._listened_last = [r for i, r in enumerate(self.ids) if not evaluating[i]]
+            self._listened_last = [r for i, r in enumerate(self.ids) if receiving[i]]
 
     def _genome_bytes(self, i: int, generation: int) -> bytes:
         """Robot i's genome as BROADCAST carries it, encoded once per generation."""

@@ -24,7 +24,7 @@ def observe_world(rec, sim: Simulation, tick: int) -> None:
     """The world at `tick` (before it is stepped), as the distributed recorder sees it."""
     w = sim.world
     rays = w.sensors if rec.record_rays else None
-    rec.world_state(tick, w.positions, w.angles, ~sim.robots.evaluating,
+    rec.world_state(tick, w.positions, w.angles, sim.robots.listening,
                     w.food if w.foraging else None,
                     None if rays is None else rays[:, :N_RAYS],
                     None if rays is None or not w.foraging else rays[:, N_RAYS:])
@@ -46,7 +46,8 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     sim = Simulation(config)
     setup_s = time.perf_counter() - start
     fs = SwarmFitness(config.run.robots)
-    writer = GenerationsWriter(out)
+    lives = config.run.lives
+    writer = GenerationsWriter(out, lives=lives)
     bar = Progress(config.run.steps, "inline", progress)
     steps = config.run.steps
     rec = None
@@ -64,9 +65,9 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
             if every:
                 observe_deliveries(rec, sim, tick)
             if finished:
-                writer.write(finished)
+                life = [fs.add(r.robot, r.generation, r.fitness, lives=lives) for r in finished]
+                writer.write(finished, life if lives else ())
                 for r in finished:
-                    fs.add(r.robot, r.generation, r.fitness)
                     if rec is not None:
                         rec.generation(r.robot, r.generation, r.end_tick, r.fitness)
                 for g, value in fs.new_values():

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.rundir import RECORDS, account_failure, finish_run, read_json, start_run, write_text_atomic
-from comms import access, auth
+from comms import access, auth, faults
 from comms import protocol as P
 from comms.runconfig import RunConfig
 from comms.session import free_port, open_session
@@ -143,9 +143,11 @@ class Launch:
 
 def robots_per_process(run: RunConfig, cores: int | None = None) -> int:
     """run.robots_per_process, or for 0, from the cores this process may use: the robots split
-    evenly over one robot process per core."""
+    evenly over one robot process per core; 1 under a crash schedule (comms/faults.py)."""
     if run.robots_per_process:
         return run.robots_per_process
+    if run.crash_rate > 0:
+        return 1
     cores = cores or len(os.sched_getaffinity(0))
     return -(-run.robots // max(1, cores))
 
@@ -309,6 +311,15 @@ def _ids(extra: tuple[str, ...]) -> tuple[int, int]:
     return int(first), int(last)
 
 
+def _has_life(run: RunConfig, group: str, incarnation: int) -> bool:
+    """Whether robot group `group` (robots-a-b) has a life `incarnation` to restart into: always
+    with run.restart_robots alone; under a crash schedule, if the schedule has one."""
+    if run.crash_rate <= 0:
+        return True
+    first = int(group.removeprefix("robots-").split("-")[0])
+    return incarnation < len(faults.lives(run, first))
+
+
 def _raise_interrupt(*_: Any) -> None:
     raise KeyboardInterrupt
 
@@ -331,10 +342,12 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
             if c.role == "broker" and world.returncode is None:
                 n = launch.restarts["broker"] = launch.restarts.get("broker", 0) + 1
                 launch.spawn("broker", f"broker-restart-{n}", "comms.broker_node", launch.endpoint)
-            elif c.role == "robot" and world.returncode is None and \
-                    launch.config.run.restart_robots:
+            elif c.role == "robot" and world.returncode is None and launch.config.run.lives:
                 group = c.name.split("#")[0]
-                n = launch.restarts[group] = launch.restarts.get(group, 0) + 1
+                n = launch.restarts.get(group, 0) + 1
+                if not _has_life(launch.config.run, group, n):
+                    continue
+                launch.restarts[group] = n
                 launch.spawn("robot", f"{group}#{n}", "robot", launch.endpoint,
                              "--ids", group.removeprefix("robots-"), "--incarnation", str(n))
             elif c.role in ("world", "broker"):

@@ -11,7 +11,7 @@ then pymunk's step and the world's update (World.advance).
 
 import numpy as np
 
-from comms import random_streams, tasks
+from comms import faults, random_streams, tasks
 from comms.broker import Broker, Deliveries
 from comms.generation import GenerationRecord
 from robot.medea import RobotBatch
@@ -46,6 +46,16 @@ class Simulation:
                              random_streams.broker_rng(run.seed))
         self.tick = 0
         self._middle = CompiledTick(self.robots, self.broker, self.world)
+        self._faults = faults.events(run)
+        """tick -> [(robot, life)]: scheduled crashes (-1) and new lives (comms/faults.py)."""
+
+    def _apply_faults(self, tick: int) -> None:
+        seed = self.config.run.seed
+        for robot, life in self._faults.pop(tick):
+            if life < 0:
+                self.robots.crash(robot)
+            else:
+                self.robots.restart(robot, random_streams.robot_rng(seed, robot, life), tick)
 
     @property
     def deliveries(self) -> Deliveries:
@@ -55,6 +65,8 @@ class Simulation:
     def step(self) -> list[GenerationRecord]:
         """Advance one tick; returns the generations that finished in it."""
         tick = self.tick
+        if tick in self._faults:
+            self._apply_faults(tick)
         finished = self._middle.run(tick)
         self.world.advance()
         self.tick = tick + 1
@@ -69,8 +81,8 @@ class Simulation:
 
     @property
     def listening(self) -> np.ndarray:
-        """(N,) bool: robots in their listening phase."""
-        return ~self.robots.evaluating
+        """(N,) bool: live robots in their listening phase."""
+        return self.robots.listening
 
     @property
     def evaluating(self) -> np.ndarray:

@@ -37,6 +37,7 @@ observe = compiled(behaviour.observe)
 act = compiled(controller.act)
 advance = compiled(medea.advance)
 hear = compiled(medea.hear)
+phase_masks = compiled(medea.phase_masks)
 
 ACT, PAIRS, LOSS = range(3)
 """Where act_route_command starts: from the controller; from the pairs (their buffers were too
@@ -44,13 +45,13 @@ small); from the losses (the broker's uniforms ran short). After HEARD_FULL (a l
 was full) the batch itself takes the deliveries from out[FIRST] on (RobotBatch.take)."""
 DONE, PAIRS_FULL, UNIFORMS_SHORT, HEARD_FULL = range(4)
 """act_route_command's results."""
-COUNT, FIRST, REJECTED, LOST = range(4)
+COUNT, FIRST, REJECTED, LOST, BROADCASTS = range(5)
 """act_route_command's out entries: deliveries (pairs in range, then those kept), the next
-delivery to take, rejections, deliveries lost."""
+delivery to take, rejections, deliveries lost, broadcasts."""
 
 
 @kernel(depends=(behaviour, broker_core, controller, medea, sensors))
-def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
+def act_route_command(stage: int, observed: bool, tick: int, route: bool, sums: np.ndarray,
                       n_obstacle: int, robot_max_speed: float, robot_max_turn: float,
                       genomes: np.ndarray, readings: np.ndarray,
                       previous_t: np.ndarray, previous_r: np.ndarray, actions: np.ndarray,
@@ -63,7 +64,9 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
                       heard_generation: np.ndarray, heard_fitness: np.ndarray,
                       heard_genome: np.ndarray, heard_n: np.ndarray, n_genes: int,
                       heading: np.ndarray, max_speed: float, max_turn: float, v_t_min: float,
-                      velocities: np.ndarray, burst: bool, draws: int, link_states: np.ndarray,
+                      velocities: np.ndarray, alive: np.ndarray, start_tick: np.ndarray,
+                      every: int, broadcasting: np.ndarray, burst: bool, draws: int,
+                      link_states: np.ndarray, link_attempted: np.ndarray,
                       uniforms: np.ndarray, cursor: np.ndarray, loss_params: np.ndarray,
                       dropped: np.ndarray, lost_senders: np.ndarray, lost_receivers: np.ndarray,
                       tally: np.ndarray, out: np.ndarray) -> int:
@@ -86,12 +89,12 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
         out[FIRST] = 0
         out[REJECTED] = 0
         out[LOST] = 0
+        out[BROADCASTS] = phase_masks(tick, evaluating, alive, start_tick, every, broadcasting,
+                                      listening)
         if not route:
             return DONE
     if stage <= PAIRS:
-        for i in range(evaluating.shape[0]):
-            listening[i] = not evaluating[i]
-        count = in_range_pairs(evaluating, positions, listening, comm_range, senders, receivers)
+        count = in_range_pairs(broadcasting, positions, listening, comm_range, senders, receivers)
         if count < 0:
             return PAIRS_FULL
         for d in range(count):
@@ -107,10 +110,9 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
             if c + count * draws > uniforms.shape[0]:
                 return UNIFORMS_SHORT
             cursor[0] = c + count * draws
-            lost = drops(burst, link_states, senders[:count], receivers[:count],
-                         uniforms[c:c + count * draws], loss_params[0], loss_params[1],
-                         loss_params[2], loss_params[3], loss_params[4], loss_params[5],
-                         dropped[:count])
+            lost = drops(burst, link_states, link_attempted, tick, senders[:count],
+                         receivers[:count], uniforms[c:c + count * draws], loss_params[0],
+                         loss_params[1], dropped[:count])
             kept = 0
             for d in range(count):
                 if dropped[d]:
@@ -125,7 +127,7 @@ def act_route_command(stage: int, observed: bool, route: bool, sums: np.ndarray,
                 kept += 1
             out[COUNT] = kept
             out[LOST] = lost
-        tally[0] += counts[0]
+        tally[0] += out[BROADCASTS]
         tally[1] += out[COUNT]
         tally[2] += out[LOST]
     count = out[COUNT]
@@ -151,8 +153,7 @@ class CompiledTick:
             raise ValueError("the compiled tick needs a compiled RobotBatch")
         self.robots, self.broker, self.world = robots, broker, world
         self.route = broker.direct
-        self._listening = np.zeros(world.n, dtype=np.bool_)
-        self._out = np.zeros(4, dtype=np.int64)
+        self._out = np.zeros(5, dtype=np.int64)
         self._routed = Deliveries.empty(robots.n_genes)
         self._allocate(4 * world.n)
 
@@ -178,13 +179,14 @@ class CompiledTick:
             self.route, r.behaviour, N_RAYS, r.max_speed, r.max_turn, r.genomes, w.readings,
             r.previous_t, r.previous_r, r.actions, r.evaluating, r.n_sensors, r.remaining,
             r.credited, r.due, r.counts, w.positions,
-            self._listening, self.broker.config.range, self._senders, self._receivers,
+            r.receiving, self.broker.config.range, self._senders, self._receivers,
             r.generation, r.fitness, self._generation, self._fitness, self._genomes, r.local_of,
             r.heard_sender, r.heard_generation, r.heard_fitness, r.heard_genome, r.heard_n,
-            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities, b.burst,
-            b.draws, b.link_states, b.uniforms, b.cursor, b.loss_params, self._dropped,
+            r.n_genes, w.heading, c.max_speed, w.max_turn, w.v_t_min, w.velocities, r.alive,
+            r.start_tick, r.every, r.broadcasting, b.burst, b.draws, b.link_states,
+            b.link_attempted, b.uniforms, b.cursor, b.loss_params, self._dropped,
             self._lost_senders, self._lost_receivers, b.counts, self._out)
-        self._call = jit.bound(act_route_command, ACT, False, *self._args)
+        self._call = jit.bound(act_route_command, ACT, False, 0, *self._args)
 
     @property
     def deliveries(self) -> Deliveries:
@@ -204,16 +206,16 @@ class CompiledTick:
         finished = r.begin(tick, w.readings, w.collected, behaviour=due)
         if r.heard_sender is not self._pools:
             self._bind()
-        result = self._call(ACT, bool(due), *self._args)
+        result = self._call(ACT, bool(due), tick, *self._args)
         while result == PAIRS_FULL or result == UNIFORMS_SHORT:
             if result == PAIRS_FULL:
                 self._allocate(2 * self._senders.size)
-                result = self._call(PAIRS, True, *self._args)
+                result = self._call(PAIRS, True, tick, *self._args)
             else:
                 b.refill(int(out[COUNT]) * b.draws)
                 if b.uniforms is not self._uniforms:
                     self._bind()
-                result = self._call(LOSS, True, *self._args)
+                result = self._call(LOSS, True, tick, *self._args)
         if not self.route:
             self._route_in_python(tick)
             return finished
@@ -230,8 +232,8 @@ class CompiledTick:
 
     def _route_in_python(self, tick: int) -> None:
         r, w = self.robots, self.world
-        d = self.broker.route(tick, r.evaluating, r.generation, r.fitness, r.genomes,
-                              w.positions, ~r.evaluating, r.n_evaluating)
+        d = self.broker.route(tick, r.broadcasting, r.generation, r.fitness, r.genomes,
+                              w.positions, r.receiving, int(self._out[BROADCASTS]))
         if d.receivers.size:
             r.receive(d.receivers, d.senders, d.generations, d.fitness, d.genomes)
         self._routed = d

@@ -1,4 +1,4 @@
-"""The broker's delay and loss models: latency + jitter, independent and Gilbert–Elliott loss."""
+"""The broker's delay and loss models: latency + jitter, independent and burst (Gilbert) loss."""
 
 import csv
 from pathlib import Path
@@ -68,73 +68,104 @@ def test_jitter_with_zero_latency_and_listening_at_delivery():
 
 
 def burst_config(**kw: float) -> CommsConfig:
-    values = dict(loss_model="burst", burst_p_good_bad=0.05, burst_p_bad_good=0.25,
-                  burst_loss_good=0.02, burst_loss_bad=0.9)
+    values = dict(loss_model="burst", loss=0.5, burst_length=10.0)
     values.update(kw)
     return CommsConfig(**values)
 
 
-def burst_se(c: CommsConfig, attempts: int) -> float:
-    """Standard error of the drop rate over `attempts` of stationary Gilbert–Elliott chains.
-
-    Drop indicator D = f(S) + noise; Var(sum) / N -> p(1 - p) + Var(f(S)) * 2λ / (1 - λ), with
-    λ = 1 - p_gb - p_bg the chain's second eigenvalue."""
-    p = c.burst_loss_rate
-    bad = c.burst_bad_share
-    var_f = bad * (1 - bad) * (c.burst_loss_bad - c.burst_loss_good) ** 2
-    lam = 1.0 - c.burst_p_good_bad - c.burst_p_bad_good
-    return float(np.sqrt((p * (1 - p) + var_f * 2 * lam / (1 - lam)) / attempts))
-
-
-def burst_drop_matrix(c: CommsConfig, seed: int, ticks: int, n: int = 6) -> np.ndarray:
-    """ticks x links drop indicators; senders 0..n/2-1 to receivers n/2..n-1, one attempt per
-    link per tick."""
+def burst_drop_matrix(c: CommsConfig, seed: int, ticks: int, n: int = 6,
+                      every: int = 1) -> np.ndarray:
+    """ticks x links drop indicators (-1 on ticks with no attempt); senders 0..n/2-1 to
+    receivers n/2..n-1, one attempt per link every `every` ticks, through Broker.route."""
     b = Broker(c, n, GENES, np.random.default_rng(seed))
     pos = np.zeros((n, 2))
     bc = np.arange(n) < n // 2
     half = n // 2
-    drops = np.zeros((ticks, half * half), dtype=bool)
+    drops = np.full((ticks, half * half), -1, dtype=np.int8)
     for t in range(ticks):
+        if t % every:
+            route(b, t, np.zeros(n, dtype=bool), ~bc, pos)
+            continue
         d = route(b, t, bc, ~bc, pos)
         s, r = b.lost_pairs
-        drops[t, s * half + (r - half)] = True
+        drops[t] = 0
+        drops[t, s * half + (r - half)] = 1
         assert d.receivers.size + s.size == half * half
-    assert b.lost == int(drops.sum()) and b.deliveries == drops.size - b.lost
+    assert b.lost == int((drops == 1).sum()) and b.deliveries == int((drops == 0).sum())
     return drops
 
 
-def test_burst_loss_rate_is_the_stationary_rate_and_drops_are_correlated():
+def runs_of_losses(drops: np.ndarray) -> np.ndarray:
+    """Lengths of the runs of consecutive losses on each link (column), whole runs only (a run
+    cut by the first or the last attempt is left out)."""
+    lengths = []
+    for col in drops.T:
+        x = col[col >= 0].astype(int)
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], x, [0]])))
+        starts, ends = edges[::2], edges[1::2]
+        whole = (starts > 0) & (ends < x.size)
+        lengths.extend((ends - starts)[whole].tolist())
+    return np.array(lengths)
+
+
+@pytest.mark.parametrize("loss, length", [(0.5, 2.0), (0.5, 10.0), (0.5, 100.0), (0.2, 30.0),
+                                          (0.5, 1.0)])
+def test_burst_loss_has_the_asked_mean_loss_and_mean_burst_length(loss, length):
+    """On links attempted every tick, the measured share of losses and mean length of a run of
+    losses are within 3 standard errors of comms.loss and comms.burst_length. The errors: links
+    are independent chains, so the per-link loss rates are independent (their spread over
+    links gives the error of their mean); a chain's sojourns in the bad state are independent
+    geometric lengths (their spread gives the error of the mean run). (0.5, 1.0) is the
+    strictly alternating chain, (0.5, 2.0) independent loss."""
+    c = burst_config(loss=loss, burst_length=length)
+    ticks = max(4000, int(400 * length))
+    drops = burst_drop_matrix(c, seed=11, ticks=ticks, n=16)
+    per_link = drops.mean(axis=0)
+    se_loss = per_link.std(ddof=1) / np.sqrt(per_link.size)
+    runs = runs_of_losses(drops)
+    assert runs.size > 200
+    se_run = max(runs.std(ddof=1), 1e-9) / np.sqrt(runs.size)
+    assert abs(per_link.mean() - loss) <= 3 * se_loss + 1e-12
+    assert abs(runs.mean() - length) <= 3 * se_run + 1e-12
+    assert np.array_equal(burst_drop_matrix(c, seed=11, ticks=300, n=16), drops[:300])
+
+
+def test_burst_chain_runs_on_the_tick_clock():
+    """Attempted every 7th tick, a link's drop rate is still comms.loss and its drops after a
+    drop follow the chain 7 ticks on: P(drop | drop 7 ticks earlier) = loss + (1 - loss) lam^7
+    (0.5 + 0.5 * 0.8^7 = 0.605 for loss 0.5, burst length 10), not the one-tick 0.9 a chain
+    stepped per attempt would give."""
     c = burst_config()
-    assert c.burst_bad_share == pytest.approx(1 / 6)
-    assert c.burst_loss_rate == pytest.approx(5 / 6 * 0.02 + 1 / 6 * 0.9)
-    drops = burst_drop_matrix(c, seed=11, ticks=4000)
+    drops = burst_drop_matrix(c, seed=3, ticks=70_000, n=12, every=7)[::7].astype(int)
     rate = drops.mean()
-    assert abs(rate - c.burst_loss_rate) <= 3 * burst_se(c, drops.size)
-    after_drop = drops[1:][drops[:-1]]
-    assert after_drop.mean() > rate + 0.3  # theory: ~0.71 vs ~0.17
-    assert np.array_equal(burst_drop_matrix(c, seed=11, ticks=300), drops[:300])
+    assert abs(rate - 0.5) <= 3 * drops.mean(axis=0).std(ddof=1) / np.sqrt(drops.shape[1])
+    after = np.array([col[1:][col[:-1] == 1].mean() for col in drops.T])  # per link
+    want = 0.5 + 0.5 * c.burst_lambda ** 7
+    assert abs(after.mean() - want) <= 3 * after.std(ddof=1) / np.sqrt(after.size)
+    assert abs(after.mean() - 0.9) > 0.2
 
 
-def test_burst_se_is_wider_than_binomial_and_independent_loss_unchanged():
-    c = burst_config()
-    p = c.burst_loss_rate
-    assert burst_se(c, 10_000) > 2 * np.sqrt(p * (1 - p) / 10_000)
-    # a chain that never leaves the good state with burst_loss_good = q is independent loss q
-    flat = burst_drop_matrix(burst_config(burst_p_good_bad=0.0, burst_p_bad_good=0.0,
-                                          burst_loss_good=0.3), seed=2, ticks=2000)
-    se = np.sqrt(0.3 * 0.7 / flat.size)
-    assert abs(flat.mean() - 0.3) <= 3 * se
-    after = flat[1:][flat[:-1]].mean()
-    assert abs(after - 0.3) <= 3 * np.sqrt(0.3 * 0.7 / flat[:-1].sum())
+def test_burst_length_of_independent_loss_is_independent():
+    """burst_length = 1 / (1 - loss) makes lam = 0: each attempt is lost with `loss`, whatever
+    came before."""
+    c = burst_config(loss=0.3, burst_length=1 / 0.7)
+    assert abs(c.burst_lambda) < 1e-12
+    drops = burst_drop_matrix(c, seed=2, ticks=3000).astype(int)
+    se = np.sqrt(0.3 * 0.7 / drops.size)
+    assert abs(drops.mean() - 0.3) <= 3 * se
+    after = drops[1:][drops[:-1] == 1]
+    assert abs(after.mean() - 0.3) <= 3 * np.sqrt(0.3 * 0.7 / after.size)
 
 
 @pytest.mark.parametrize("comms, key", [
-    ({"loss_model": "burst", "loss": 0.1}, "comms.loss"),
+    ({"loss_model": "burst", "loss": 1.0}, "comms.loss"),
+    ({"loss_model": "burst", "loss": 0.8, "burst_length": 3.0}, "comms.burst_length"),
     ({"loss_model": "gilbert"}, "comms.loss_model"),
     ({"jitter": -1}, "comms.jitter"),
     ({"jitter": 1.5}, "comms.jitter"),
-    ({"burst_loss_bad": 1.5}, "comms.burst_loss_bad"),
-    ({"burst_p_good_bad": "x"}, "comms.burst_p_good_bad"),
+    ({"burst_length": 0.5}, "comms.burst_length"),
+    ({"burst_length": "x"}, "comms.burst_length"),
+    ({"burst_p_good_bad": 0.1}, "comms.burst_p_good_bad"),
 ])
 def test_bad_model_settings_name_the_key(comms, key):
     with pytest.raises(ConfigError, match=key):
@@ -167,8 +198,8 @@ def test_inline_delivered_fraction_is_one_minus_loss(tmp_path, p):
 
 
 def test_lockstep_equals_inline_with_jitter_and_burst_loss(tmp_path: Path):
-    cfg = small(robots=4, steps=900, latency=2, jitter=3, loss_model="burst",
-                burst_loss_good=0.1, burst_loss_bad=0.8)
+    cfg = small(robots=4, steps=900, latency=2, jitter=3, loss_model="burst", loss=0.4,
+                burst_length=6.0)
     inline = run_inline(cfg, tmp_path / "inline", progress=False)
     dist = run_distributed(cfg, tmp_path / "dist", progress=False)
     a = (tmp_path / "inline" / "generations.csv").read_bytes()
@@ -177,3 +208,16 @@ def test_lockstep_equals_inline_with_jitter_and_burst_loss(tmp_path: Path):
     assert dist["ok"] and inline["lost"] > 0
     for key in ("broadcasts", "deliveries", "lost", "swarm_fitness"):
         assert dist[key] == inline[key], key
+
+
+def test_burst_at_the_independent_length_gives_independent_loss_records(tmp_path: Path):
+    """At loss 0.5, burst_length 2 = 1 / (1 - loss) makes lam exactly 0: the burst model then
+    drops the same deliveries as independent loss, draw for draw (docs/robustness.md: the burst
+    sweep's first level), so the records are the same bytes."""
+    a = run_inline(small(loss=0.5), tmp_path / "independent", progress=False)
+    b = run_inline(small(loss=0.5, loss_model="burst", burst_length=2.0), tmp_path / "burst",
+                   progress=False)
+    assert a["lost"] > 1000 and (a["lost"], a["deliveries"]) == (b["lost"], b["deliveries"])
+    for name in ("generations.csv", "pools.csv"):
+        assert (tmp_path / "independent" / name).read_bytes() == \
+            (tmp_path / "burst" / name).read_bytes()

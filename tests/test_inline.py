@@ -78,8 +78,8 @@ def split_run(cfg, k, compiled=True):
             sl = slice(b.ids[0], b.ids[-1] + 1)
             records += b.step_rows(tick, world.readings[sl], world.collected[sl])
         cat = lambda name: np.concatenate([np.asarray(getattr(b, name)) for b in batches])  # noqa: E731
-        d = broker.route(tick, cat("evaluating"), cat("generation"), cat("fitness"),
-                         cat("genomes"), world.positions, ~cat("evaluating"))
+        d = broker.route(tick, cat("broadcasting"), cat("generation"), cat("fitness"),
+                         cat("genomes"), world.positions, cat("receiving"))
         for b in batches:
             b.receive(d.receivers, d.senders, d.generations, d.fitness, d.genomes)
         world.step(cat("actions"))
@@ -147,11 +147,12 @@ def test_cli_inline_run_with_config_file_and_overrides(tmp_path):
     assert p.stderr == ""  # not a terminal: no progress bar
 
 
-@pytest.mark.parametrize("task, comms", [
-    ("foraging", {}), ("navigation", {}), ("foraging", {"loss": 0.2}),
-    ("navigation", {"loss_model": "burst", "burst_loss_bad": 0.7}),
-    ("foraging", {"latency": 2, "loss": 0.1})])
-def test_the_compiled_tick_equals_the_distributed_tick_order(task, comms, monkeypatch):
+@pytest.mark.parametrize("task, comms, every", [
+    ("foraging", {}, 1), ("navigation", {}, 1), ("foraging", {"loss": 0.2}, 1),
+    ("navigation", {"loss_model": "burst", "loss": 0.4, "burst_length": 4.0}, 1),
+    ("foraging", {"loss": 0.2}, 7), ("foraging", {"latency": 2, "loss": 0.1}, 5),
+    ("foraging", {"latency": 2, "loss": 0.1}, 1)])
+def test_the_compiled_tick_equals_the_distributed_tick_order(task, comms, every, monkeypatch):
     """Simulation.step (its compiled middle, swarmevo/tick.py, and World.advance) against the
     cores stepped one call at a time as the distributed mode does (split_run), in an arena crowded
     enough that the pair buffers, the robots' pools and the broker's uniforms read ahead grow
@@ -161,7 +162,7 @@ def test_the_compiled_tick_equals_the_distributed_tick_order(task, comms, monkey
     cfg = config_from_dict({**base, "world": {"width": 260.0, "height": 200.0, "food": 30},
                             "comms": {**base["comms"], "range": 400.0, **comms},
                             "robot": {"evaluation_ticks": 200, "evaluation_jitter": 190,
-                                      "listening_ticks": 150}})
+                                      "listening_ticks": 150, "broadcast_every": every}})
     sim = Simulation(cfg)
     records = sim.advance(cfg.run.steps)
     want, genomes = split_run(cfg, cfg.run.robots)

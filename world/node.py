@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 import zenoh
 
-from comms import access, auth, random_streams, runfile, tasks
+from comms import access, auth, faults, random_streams, runfile, tasks
 from comms import protocol as P
 from comms.account import Account
 from comms.runconfig import RunConfig
@@ -51,6 +51,15 @@ class WorldNode:
         self.guests = list(guests)
         self.guest_of = {tag: g for g in self.guests for tag in g.tags}
         self.alive = np.zeros(self.n, dtype=bool)
+        self.present = np.zeros(self.n, dtype=bool)  # its liveliness token is up
+        self.admit_at = np.zeros(self.n, dtype=np.int64)  # present counts as alive from here
+        self.deaths = [0] * self.n
+        self.lives = [faults.lives(run, i) for i in range(self.n)] if run.crash_rate > 0 else None
+        self.returns: dict[int, list[int]] = {}
+        """tick -> the robots whose scheduled next life starts then (comms/faults.py)."""
+        for i, robot_lives in enumerate(self.lives or ()):
+            for life in robot_lives[1:]:
+                self.returns.setdefault(life.start, []).append(i)
         self.others: set[str] = set()
         self.lost: dict[int, int] = {}
         self.rejoined: dict[int, int] = {}
@@ -137,18 +146,38 @@ class WorldNode:
         if not 0 <= rid < self.n:  # a token of no robot of the run
             self.account.foreign += 1
             return
-        if self.alive[rid] and not alive:
+        if self.present[rid] and not alive:
             self.lost[rid] = self.tick
-        elif alive and not self.alive[rid] and rid in self.lost:
-            if not self.config.restart_robots:
+            self.deaths[rid] += 1
+        elif alive and not self.present[rid] and rid in self.lost:
+            if not self.config.lives:
                 # Its records could not be told from its earlier life's (generations.csv
                 # has no incarnation column): refused before it produces any.
                 self.refused[rid] = self.tick
                 return
             self.rejoined[rid] = self.tick
-        self.alive[rid] = alive
+            if self.lives is not None:  # its scheduled life starts at a tick of its own
+                life = self.deaths[rid]
+                lives = self.lives[rid]
+                self.admit_at[rid] = lives[life].start if life < len(lives) else 2**62
+        self.present[rid] = alive
+        self.alive[rid] = alive and self.admit_at[rid] <= self.tick
         self._recount()
         self.lock.notify_all()
+
+    def _admit(self, robots: list[int]) -> None:
+        """Robots whose scheduled next life starts at this tick join it (lockstep: once their
+        new process is up, or after run.start_timeout_s without it)."""
+        deadline = time.monotonic() + self.config.start_timeout_s
+        while self._lockstep and not self.present[robots].all():
+            if time.monotonic() > deadline:
+                missing = [str(r) for r in robots if not self.present[r]]
+                print(f"world: robots {','.join(missing)} did not come back for tick "
+                      f"{self.tick} within {self.config.start_timeout_s} s", file=sys.stderr)
+                break
+            self.wait(0.05)
+        self.alive[robots] = self.present[robots]
+        self._recount()
 
     def _recount(self) -> None:
         expected = self.alive & self._sensed
@@ -216,6 +245,8 @@ class WorldNode:
         for t in range(self.steps):
             with self.lock:
                 self.tick = t
+                if t in self.returns:
+                    self._admit(self.returns[t])
             self._publish_tick(flags)
             with self.lock:
                 if self._lockstep:

@@ -54,7 +54,7 @@ class RecorderNode:
         self.broker_hosted = run.broker_in == "world"
         self.observer = observer
         self.foraging = tasks.task(run.task).food
-        self.incarnations = run.restart_robots
+        self.incarnations = run.lives
         self.writer = GenerationsWriter(self.out, lives=self.incarnations)
         self.swarm = SwarmFitness(self.n)
         self.rows: dict[int, dict[int, GenerationRecord]] = {}
