@@ -133,8 +133,10 @@ def read_credentials(path: Path) -> list[Credential]:
     """The credentials of a file; ValueError naming the line if one is not `user:password`."""
     try:
         text = Path(path).read_text(encoding="ascii")
-    except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f"cannot read {path}: {e}") from None
+    except OSError as e:
+        raise ValueError(f"cannot read {path}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not ASCII text; expected lines user:password") from None
     found = []
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():

@@ -4,9 +4,8 @@ A section is a frozen dataclass whose fields carry their default and, in `metada
 allowed: "min"/"max" for numbers, or "choices" (a tuple of names, or a callable returning them,
 asked at validation time so names registered later count). `section_from_dict` checks a TOML
 table against it; a bad value raises ConfigError naming the key (section.key) and what is
-allowed. swarmevo/config.py composes the sections into the run's Config; a node reads the run file with
-comms/runfile.py through that same validator (swarmevo.config.config_from_dict, until the shared
-core of issue 22 owns it).
+allowed. comms/runfile.py composes the sections into the run's Config and its validator
+(config_from_dict), through which the CLI and every node read the run file.
 """
 
 import dataclasses
@@ -36,8 +35,9 @@ class RunConfig:
     """What to run: mode, task, selection method, swarm size, length and seed; and, for the
     distributed mode, the clock, the lockstep deadline, robots per process and the broker's host.
 
-    `selection` names a method of robot.selection's registry, which comms cannot see: the one
-    validator (swarmevo/config.py) checks it, for the CLI and, before it joins, every node.
+    `selection` names a method of robot.selection's registry, which this module cannot see: the
+    one validator (comms.runfile.config_from_dict) checks it, for the CLI and, before it joins,
+    every node.
     `plugins` names modules (comma-separated) that every process of the run imports before it
     checks the rest of the run file, so that the selection methods and tasks they register are
     known everywhere."""

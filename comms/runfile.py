@@ -1,6 +1,9 @@
-"""What every node needs from the command line and the run's config.toml."""
+"""What every node needs from the command line and the run's config.toml: Config, every section
+of the run file composed and validated (the one validator, for the CLI and every node: below
+the front door, swarmevo/, which re-exports it), and node start-up (node_parser, join)."""
 
 import argparse
+import dataclasses
 import json
 import re
 import signal
@@ -8,10 +11,15 @@ import socket
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
-from comms.runconfig import SECTION_NAMES, ConfigError, RunConfig, load_toml
+from comms.config import CommsConfig
+from comms.runconfig import SECTION_NAMES, ConfigError, RunConfig, load_toml, sections_from_dict, to_toml
+from robot import selection
+from robot.config import RobotConfig
+from world.config import WorldConfig
 
 REFUSED_RETRY_S = 2.0
 """How long a client retries a router that is up but refuses the session: a restarted node
@@ -19,8 +27,53 @@ takes its credential's session id (comms/access.session_id), which the router re
 has seen the previous session's connection close (measured: up to 25 ms after a SIGKILL)."""
 
 
+SECTIONS: dict[str, type] = dict(zip(SECTION_NAMES, (RunConfig, WorldConfig, RobotConfig,
+                                                      CommsConfig), strict=True))
+"""Each section of a run file and its dataclass, in the order they are written."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """The fully resolved configuration of one run (swarmevo.Config, docs/api.md)."""
+
+    run: RunConfig = RunConfig()
+    world: WorldConfig = WorldConfig()
+    robot: RobotConfig = RobotConfig()
+    comms: CommsConfig = CommsConfig()
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+
+    def to_toml(self) -> str:
+        """TOML text that config_from_dict(tomllib.loads(...)) turns back into this config."""
+        return to_toml((name, getattr(self, name)) for name in SECTIONS)
+
+    def replace(self, section: str, **values: Any) -> "Config":
+        """A copy with values of one section changed (validated)."""
+        d = self.to_dict()
+        d[section].update(values)
+        return config_from_dict(d)
+
+
+def config_from_dict(nested: dict[str, Any]) -> Config:
+    """Validated Config from a TOML-shaped dict; missing keys take the study's defaults. The
+    selection method is checked against robot.selection's registry (after run.plugins)."""
+    config = Config(**sections_from_dict(nested, SECTIONS))
+    selection.method(config.run.selection)
+    return config
+
+
+class NodeParser(argparse.ArgumentParser):
+    """A node's flags; a missing or bad flag is one line on stderr and exit status 2 (argparse
+    would print the usage first: --help has it)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message}\n")
+
+
 def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description=description)
+    """The flags every node takes (docs/protocol.md §1); a node adds its own."""
+    p = NodeParser(prog=prog, description=description)
     p.add_argument("--config", type=Path, required=True, help="the run's resolved config.toml")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh router endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
@@ -38,26 +91,24 @@ def node_parser(prog: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def load(path: Path, **sections: type) -> dict[str, Any]:
+def load(path: Path) -> dict[str, Any]:
     """Every section of the run file by name, validated as `swarmevo run` validates it
-    (swarmevo.config.config_from_dict: every section and key, run.selection against the
-    registry); ConfigError naming the key otherwise. `sections` is accepted and ignored."""
-    from swarmevo.config import config_from_dict
-
+    (config_from_dict: every section and key, run.selection against the registry); ConfigError
+    naming the key otherwise."""
     config = config_from_dict(load_toml(path))
     return {name: getattr(config, name) for name in SECTION_NAMES}
 
 
 def join(parser: argparse.ArgumentParser, args: argparse.Namespace, listen: list[str] = (),
-         bounded_output: bool = False, check: Callable[[dict[str, Any]], None] | None = None,
-         **sections: type) -> tuple[dict[str, Any], Any, Any]:
+         bounded_output: bool = False, check: Callable[[dict[str, Any]], None] | None = None
+         ) -> tuple[dict[str, Any], Any, Any]:
     """What every node does first: SIGTERM -> SystemExit, validate the whole run file (`load`),
     the credential and secret files and the endpoints, then open the session (a client of the
     run's router, or the router itself when `listen` is given; bounded_output as in
     session.open_session). check(config) may raise ValueError for the node's own flags. Bad
     input exits 2, an unreachable or refusing router (or an endpoint that cannot be listened
-    on) exits 1, each with one line naming it. `sections` is ignored (every section is read).
-    Returns (config sections, protocol.KeyExprs, zenoh session); close the session in `finally`."""
+    on) exits 1, each with one line naming it. Returns (config sections, protocol.KeyExprs,
+    zenoh session); close the session in `finally`."""
     import zenoh
 
     from comms import auth

@@ -1,70 +1,31 @@
-"""The run configuration: one dataclass per component, composed here, loaded from TOML and flags.
+"""The run configuration: one dataclass per component, composed into Config, loaded from TOML
+and flags.
 
 Every value is validated against its field's type and range before anything starts; a bad value
-raises ConfigError naming the key (section.key) and what is allowed. RunConfig and the validator
-live in comms/runconfig.py, where every node reads the run file through them too.
+raises ConfigError naming the key (section.key) and what is allowed. RunConfig and the rules live
+in comms/runconfig.py, Config and its validator (config_from_dict) in comms/runfile.py, where
+every node reads the run file through them too; this module adds what the CLI reads besides
+(--set assignments, flag overrides).
 """
 
-import dataclasses
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from comms.config import CommsConfig
 from comms.runconfig import (
     BROKER_HOSTS,
     CLOCKS,
     MODES,
     ROUTER_HOSTS,
-    SECTION_NAMES,
     ConfigError,
     RunConfig,
     load_toml,
-    sections_from_dict,
-    to_toml,
     toml_value,
 )
-from robot import selection
-from robot.config import RobotConfig
-from world.config import WorldConfig
+from comms.runfile import SECTIONS, Config, config_from_dict
 
 __all__ = ["BROKER_HOSTS", "CLOCKS", "MODES", "ROUTER_HOSTS", "SECTIONS", "Config", "ConfigError",
            "RunConfig", "config_from_dict", "load_toml", "parse_assignment", "resolve", "toml_value"]
-
-SECTIONS: dict[str, type] = dict(zip(SECTION_NAMES, (RunConfig, WorldConfig, RobotConfig,
-                                                      CommsConfig), strict=True))
-
-
-@dataclass(frozen=True)
-class Config:
-    """The fully resolved configuration of one run."""
-
-    run: RunConfig = RunConfig()
-    world: WorldConfig = WorldConfig()
-    robot: RobotConfig = RobotConfig()
-    comms: CommsConfig = CommsConfig()
-
-    def to_dict(self) -> dict[str, dict[str, Any]]:
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
-
-    def to_toml(self) -> str:
-        """TOML text that config_from_dict(tomllib.loads(...)) turns back into this config."""
-        return to_toml((name, getattr(self, name)) for name in SECTIONS)
-
-    def replace(self, section: str, **values: Any) -> "Config":
-        """A copy with values of one section changed (validated)."""
-        d = self.to_dict()
-        d[section].update(values)
-        return config_from_dict(d)
-
-
-def config_from_dict(nested: dict[str, Any]) -> Config:
-    """Validated Config from a TOML-shaped dict; missing keys take the study's defaults. The
-    selection method is checked against robot.selection's registry (after run.plugins)."""
-    config = Config(**sections_from_dict(nested, SECTIONS))
-    selection.method(config.run.selection)
-    return config
 
 
 def parse_assignment(text: str) -> tuple[str, str, Any]:

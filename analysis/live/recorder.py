@@ -32,8 +32,6 @@ from comms.account import Account
 from comms.generation import GenerationRecord
 from comms.runconfig import RunConfig
 from comms.session import Mailbox, is_put, router_lost
-from robot.config import RobotConfig
-from world.config import WorldConfig
 
 STATS_WAIT_S = P.STATS_WAIT_S
 """How long after END the recorder waits for the STATS of every node alive at END (§8 step 9)."""
@@ -321,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="for a run without the launcher: write its summary.json (failure.json "
                         f"if the records are incomplete) yourself, instead of {RECORDS}")
     args: argparse.Namespace = p.parse_args(argv)
-    config, keys, session = runfile.join(p, args, world=WorldConfig, robot=RobotConfig)
+    config, keys, session = runfile.join(p, args)
     args.out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     node = None
