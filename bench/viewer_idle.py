@@ -21,8 +21,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import swarmevo  # noqa: E402
+from comms.session import free_port  # noqa: E402
 from swarmevo import view  # noqa: E402
-from tests.browser_check import CHECK_RUN, free_port, record  # noqa: E402
+
+SMALL_RUN = {"run.robots": 20, "run.steps": 3000, "run.seed": 3}
+"""The run recorded when no RUN_DIR is given (inline, the rest the defaults): small, so quick."""
 
 TICK_S = os.sysconf("SC_CLK_TCK")
 
@@ -81,7 +85,7 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=10.0)
     a = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        run = a.run_dir or record(CHECK_RUN, Path(tmp) / "run")
+        run = a.run_dir or swarmevo.run(out=Path(tmp) / "run", overrides=SMALL_RUN).directory
         ours = idle_share([sys.executable, "-m", "swarmevo", "view", str(run), "--web", "--no-browser",
                            "--port", str(free_port()), "--data-port", str(free_port())], a.seconds,
                           ready="swarmevo view:")

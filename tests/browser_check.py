@@ -29,7 +29,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -47,6 +46,7 @@ if str(ROOT) not in sys.path:
 from analysis.live import rrd_writer as R  # noqa: E402
 from analysis.offline import rrd_reader as rrd  # noqa: E402
 from analysis.offline.pictures import differing  # noqa: E402
+from comms.session import free_port  # noqa: E402
 from swarmevo import viewer_page  # noqa: E402
 from tests.screen_checks import Arena, Expected, Seen, find_arena, inspect  # noqa: E402
 
@@ -205,12 +205,6 @@ def expected(run_dir: Path) -> Expected:
     return Expected(arena=(float(world["width"]), float(world["height"])), robots=positions[at],
                     radius=float(world["robot_radius"]), lost=latest >= 0 and len(lost[latest]) > 0,
                     food=config["run"]["task"] == "foraging", fitness=rec.bars(R.SWARM_BARS)[1], tick=tick)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Served:

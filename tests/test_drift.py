@@ -1,8 +1,8 @@
-"""Gene drift sampling (analysis.offline.drift): its rows and its file."""
+"""Gene drift sampling (swarmevo.drift): its rows and its file."""
 
 import csv
 
-from analysis.offline.drift import COLUMNS, main, sample
+from swarmevo.drift import COLUMNS, main, sample
 
 
 def test_before_any_mutation_genes_are_the_initial_uniform_draw():

@@ -4,10 +4,11 @@ The article bounds neither genes nor mutation; with sigma = 0.5 a gene that sele
 hold back grows like a random walk (about sigma sqrt(G) after G generations). This runs the
 study's run 0 of each (task, method) in the inline mode and samples, every `--every` steps, the
 swarm's mean abs(gene), its largest abs(gene) and the share of controller outputs beyond 0.95 in
-magnitude (tanh near saturation: a bang-bang controller).
+magnitude (tanh near saturation: a bang-bang controller). It runs simulations, so it sits with
+the runners (swarmevo/), not in analysis/, which reads runs and imports no front door.
 
-    python -m analysis.offline.drift [--tasks navigation,foraging] [--selections best,random]
-                                     [--steps 500000] [--every 25000] [--out drift.csv]
+    python -m swarmevo.drift [--tasks navigation,foraging] [--selections best,random]
+                             [--steps 500000] [--every 25000] [--out drift.csv]
 """
 
 import argparse
@@ -43,7 +44,7 @@ def sample(task: str, method: str, steps: int, every: int) -> list[tuple]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m analysis.offline.drift",
+    p = argparse.ArgumentParser(prog="python -m swarmevo.drift",
                                 description=__doc__.splitlines()[0])
     p.add_argument("--tasks", default="navigation,foraging")
     p.add_argument("--selections", default="best,random")
