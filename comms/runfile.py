@@ -1,6 +1,6 @@
-"""What every node needs from the command line and the run's config.toml: Config, every section
-of the run file composed and validated (the one validator, for the CLI and every node: below
-the front door, swarmevo/, which re-exports it), and node start-up (node_parser, join)."""
+"""What every node needs from the command line and the run's config.toml: Config, the run file's
+sections composed and validated (the one validator, of the CLI and of every node; swarmevo.config
+re-exports it, so no node imports the front door), and node start-up (node_parser, join)."""
 
 import argparse
 import dataclasses
