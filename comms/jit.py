@@ -20,6 +20,11 @@ Two things differ from a bare `numba.njit(cache=True)`:
 Compiler options are numba's defaults for every kernel (no fastmath, error_model "python"): a
 kernel and the compiled steps that call it compute the same doubles.
 
+`address(kernel, signature)` and `caller(signature)` let compiled code call kernels chosen at
+run time (a task's sensor groups, world/sensors.py): the kernels' addresses are data (an int64
+array) to the compiled loop that calls them, so its cache holds whatever the kernels, each
+kernel's cache checks its own file, and a call costs what a compiled call costs.
+
 `bound(kernel, *args)` is the kernel's compiled function for the types of `args`
 (Dispatcher.get_overload): calling it skips numba's choice of a compiled version by the
 arguments' types, a few hundred nanoseconds a call for a kernel of 30-40 arguments, for a caller
@@ -120,3 +125,51 @@ def bound(dispatcher, *args) -> Callable:
     signature = tuple(numba.typeof(a) for a in args)
     dispatcher.compile(signature)
     return dispatcher.get_overload(signature)
+
+
+def address(dispatcher, signature: tuple) -> int:
+    """The address of `dispatcher`'s compiled function for the numba argument types `signature`
+    (compiled now, or loaded from the cache), to be called from compiled code by
+    `caller(signature)`. It stays valid while the dispatcher lives. The function must return
+    nothing (a kernel that fills arrays)."""
+    signature = tuple(signature)
+    dispatcher.compile(signature)
+    result = dispatcher.overloads[signature]
+    if result.signature.return_type != numba.types.none:
+        raise TypeError(f"{dispatcher.py_func.__qualname__} returns "
+                        f"{result.signature.return_type}; a kernel called by address returns nothing")
+    return result.library.get_pointer_to_function(result.fndesc.llvm_func_name)
+
+
+def caller(signature: tuple) -> Callable:
+    """An intrinsic `call(address, args)` for compiled code: calls the function at `address` (an
+    int64 from `address(kernel, signature)`) with the tuple `args`, whose types must be exactly
+    `signature` (a compile-time error otherwise), and passes its exception on. A compiled loop
+    over kernels chosen at run time (the world's sensor groups) is then one compiled function,
+    cached once whatever the kernels: they are data to it, as numba's own first-class functions
+    are, without their ~9 us of unboxing per call."""
+    from numba.core import cgutils
+    from numba.core.errors import TypingError
+    from numba.extending import intrinsic
+
+    signature = tuple(signature)
+    none = numba.types.none
+
+    @intrinsic
+    def call(typingctx, address, args):
+        if not isinstance(address, numba.types.Integer) or \
+                not isinstance(args, numba.types.BaseTuple) or tuple(args.types) != signature:
+            raise TypingError(f"call(address, args): args {args} are not of the types {signature}")
+
+        def codegen(context, builder, sig, llargs):
+            pointer = builder.inttoptr(llargs[0], context.call_conv.get_function_type(
+                none, signature).as_pointer())
+            values = cgutils.unpack_tuple(builder, llargs[1], len(signature))
+            status, _ = context.call_conv.call_function(builder, pointer, none, signature, values)
+            with cgutils.if_unlikely(builder, status.is_error):
+                context.call_conv.return_status_propagate(builder, status)
+            return context.get_dummy_value()
+
+        return none(address, args), codegen
+
+    return call

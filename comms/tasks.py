@@ -1,9 +1,17 @@
-"""Tasks: what a task asks of the world, and how a robot scores one tick of it.
+"""Tasks and sensor groups: what a task asks of the world, and how a robot scores one tick of it.
 
 World and robot must agree on this (the world senses what the robot's controller reads and
 scores), so it lives beside the protocol. A robot's readings each tick, the row SENSE carries,
-are its sensor activations in the task's sensor order (N_RAYS rays per sensor group, groups in
-`Task.sensors` order), then its achieved (v_t, v_r): the row has n_sensors + 2 entries.
+are its sensor activations group by group in the task's order (`Task.sensors`; each group's
+columns are `Task.groups`: the group and its offset in the row), then its achieved (v_t, v_r):
+the row has n_sensors + 2 entries.
+
+A sensor group (`SensorGroup`, registered in SENSOR_GROUPS) is data: its name, its width (the
+columns it fills), its kernel (the world's compiled function that fills them, named
+"module:function" so that only the world imports it) and what else the world and the recording
+do for it (food items placed; its columns drawn as rays). The world calls the kernels of a task's
+groups in order (world/sensors.py: `sense`, whose SENSING lists a kernel's arguments), SENSE's
+length is n_sensors, and the recording slices its ray groups from the row by `Task.groups`.
 
 A task's reward is one function, written once in plain Python over sequences:
 `reward(fitness, credited, readings, collected, n_sensors, forward_only)` adds the tick's reward to
@@ -13,16 +21,18 @@ arrays (robot/jit.py), so it uses only indexing, arithmetic, min/max/abs and mat
 nothing outside this file (numba's on-disk cache would not notice a change elsewhere).
 `forward_only` is robot.navigation_reward == "forward"; a task that has no use for it ignores it.
 
-To add a task: write its reward here and `register(Task(name, sensors, reward))`; the CLI,
-config validation and experiment axes take their task names from TASKS.
+To add a task: write its reward here and `register(Task(name, sensors, reward))`; to add a sensor
+group: `register_group(SensorGroup(...))` and its kernel (docs/extending.md). The CLI, config
+validation and experiment axes take their task names from TASKS.
 """
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 N_RAYS = 8
-"""Rays per sensor group, ray k at heading + RAY_LAYOUTS[world.ray_layout][k] degrees."""
+"""Rays per ray group, ray k at heading + RAY_LAYOUTS[world.ray_layout][k] degrees."""
 RAY_LAYOUTS: dict[str, tuple[float, ...]] = {
     "even": tuple(k * 360.0 / N_RAYS for k in range(N_RAYS)),
     "front": (17.0, 49.0, 90.0, 150.0, 210.0, 270.0, 311.0, 343.0),
@@ -39,8 +49,68 @@ def ray_angles(layout: str) -> tuple[float, ...]:
     if layout == "even":
         return tuple(k * (2 * math.pi / N_RAYS) for k in range(N_RAYS))
     return tuple(math.radians(a) for a in RAY_LAYOUTS[layout])
-SENSOR_GROUPS = ("obstacle", "food")
-"""What the world can sense: obstacle rays (walls and robots), food rays (food items)."""
+
+
+@dataclass(frozen=True)
+class SensorGroup:
+    """One kind of sensor: `width` columns of a robot's readings, each in [0, 1], filled every
+    tick by `kernel`, "module:function" of a world kernel with the arguments of
+    world.sensors.SENSING (imported by the world only; a plain Python function is compiled by
+    numba there). `food`: the world places world.food items (and collects them) in a task that
+    reads this group. `ray_rgba`: its columns are one reading per ray of the world's ray layout
+    (width N_RAYS), drawn in that colour as rays by a recording with run.record_rays; None: not
+    drawn."""
+
+    name: str
+    width: int
+    kernel: str
+    food: bool = False
+    ray_rgba: int | None = None
+
+    def __post_init__(self) -> None:
+        module, _, function = self.kernel.partition(":")
+        if not self.name or self.width < 1 or not module or not function:
+            raise ValueError(f"sensor group {self.name!r}: needs a name, a width >= 1 and a "
+                             f"kernel 'module:function', got width {self.width}, kernel "
+                             f"{self.kernel!r}")
+        if self.ray_rgba is not None and self.width != N_RAYS:
+            raise ValueError(f"sensor group {self.name}: drawn as rays (ray_rgba), so its width "
+                             f"is N_RAYS = {N_RAYS}, not {self.width}")
+
+
+class Placed(NamedTuple):
+    """A sensor group in a task's readings row: its columns start at `offset`."""
+
+    group: SensorGroup
+    offset: int
+
+    @property
+    def columns(self) -> slice:
+        """The group's columns of the readings row."""
+        return slice(self.offset, self.offset + self.group.width)
+
+
+SENSOR_GROUPS: dict[str, SensorGroup] = {}
+"""Every sensor group by name, in registration order (a group's place here is its class in a
+recording)."""
+
+
+def register_group(group: SensorGroup) -> SensorGroup:
+    """Add `group` to SENSOR_GROUPS (ValueError if another group has its name)."""
+    known = SENSOR_GROUPS.setdefault(group.name, group)
+    if known != group:
+        raise ValueError(f"sensor group {group.name!r} is already registered as {known}")
+    return group
+
+
+OBSTACLE = register_group(SensorGroup("obstacle", N_RAYS, "world.sensors:obstacle_rays",
+                                      ray_rgba=0xA0A0A080))
+"""Obstacle rays: walls and other robots. Every task reads it first (the behaviour record's
+min_obstacle reads its columns, robot/behaviour.py)."""
+FOOD = register_group(SensorGroup("food", N_RAYS, "world.sensors:food_rays", food=True,
+                                  ray_rgba=0x2CA02C80))
+"""Food rays: food items (through robots, and through walls unless
+world.food_rays_through_walls is false)."""
 N_OUTPUTS = 2
 """Controller outputs: v_t and v_r."""
 
@@ -53,30 +123,47 @@ def genome_size(n_sensors: int) -> int:
 
 @dataclass(frozen=True)
 class Task:
-    """A task: its name, the sensor groups its robots read (in order) and its reward."""
+    """A task: its name, the sensor groups its robots read (in order, by name) and its reward.
+    `groups` is derived: each group with its offset in the readings row."""
 
     name: str
     sensors: tuple[str, ...]
     reward: Callable[..., None]
+    groups: tuple[Placed, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if not self.sensors or self.sensors[0] != "obstacle" or \
-                not set(self.sensors) <= set(SENSOR_GROUPS):
-            raise ValueError(f"task {self.name}: sensors must start with 'obstacle' and be among "
-                             f"{', '.join(SENSOR_GROUPS)}")
+        if not self.sensors or self.sensors[0] != OBSTACLE.name or \
+                not set(self.sensors) <= set(SENSOR_GROUPS) or \
+                len(set(self.sensors)) != len(self.sensors):
+            raise ValueError(f"task {self.name}: sensors must start with 'obstacle' and be "
+                             f"distinct, among {', '.join(SENSOR_GROUPS)}")
+        placed, offset = [], 0
+        for name in self.sensors:
+            placed.append(Placed(SENSOR_GROUPS[name], offset))
+            offset += SENSOR_GROUPS[name].width
+        object.__setattr__(self, "groups", tuple(placed))
 
     @property
     def n_sensors(self) -> int:
-        return N_RAYS * len(self.sensors)
+        last = self.groups[-1]
+        return last.offset + last.group.width
 
     @property
     def food(self) -> bool:
-        """Whether the world places food items and gives the robots food rays."""
-        return "food" in self.sensors
+        """Whether the world places food items (a group of the task asks for them)."""
+        return any(p.group.food for p in self.groups)
 
     @property
     def genome_size(self) -> int:
         return genome_size(self.n_sensors)
+
+    def columns(self, group: str) -> slice:
+        """The columns of the readings row that `group` fills (KeyError if the task does not
+        read it)."""
+        for p in self.groups:
+            if p.group.name == group:
+                return p.columns
+        raise KeyError(f"task {self.name} reads no sensor group {group!r}")
 
 
 TASKS: dict[str, Task] = {}

@@ -21,7 +21,8 @@ class World:
     After construction and after every `step`, these arrays hold the current tick's state
     (they are updated in place; copy what you keep):
     positions (N, 2), angles (N,), readings (N, S + 2) = each robot's row as SENSE carries it
-    (comms/tasks.py), whose views are sensors (N, S: the task's rays) and odometry (N, 2) =
+    (comms/tasks.py), whose views are sensors (N, S: the task's sensor groups, `groups` says
+    which columns each fills) and odometry (N, 2) =
     achieved (v_t, v_r) of the last step, normalised and clipped to [-1, 1]; collected (N,) food
     items taken in the last step, food (F, 2). Move a robot only with `place` (the world keeps
     each heading's unit vector, `heading` (N, 2), with its angle).
@@ -62,6 +63,11 @@ class World:
         angles = np.array(ray_angles(config.ray_layout))
         self._ray_cos = np.cos(angles)
         self._ray_sin = np.sin(angles)
+        self.groups = task.groups
+        """The task's sensor groups, each with its offset in a readings row (comms/tasks.py)."""
+        self._kernels, self._offsets = sensors.group_addresses(task)
+        self._dirs = np.zeros((n_robots, len(angles), 2))
+        self._wall = np.zeros((n_robots, len(angles)))
 
         self.positions = np.zeros((n_robots, 2))
         self.angles = np.zeros(n_robots)
@@ -85,7 +91,7 @@ class World:
             c.food_rays_through_walls, c.width, c.height, self.cell, self.nx, self.ny,
             self._wall_start, self._wall_index, self._robot_start, self._robot_order,
             self._food_start, self._food_order, self._collected_by, self.collected,
-            self._uniforms, self._state)
+            self._uniforms, self._state, self._dirs, self._wall, self._kernels, self._offsets)
         """update.update's arguments after `resume` (the arrays are updated in place)."""
         self._update = jit.bound(update.update, False, *self._update_args)
 
@@ -185,6 +191,7 @@ class World:
         c = self.config
         sensors.sense(self.positions, self.heading, self.food, self.walls, c.robot_radius,
                       c.food_radius, c.sensor_range, self._ray_cos, self._ray_sin, self.foraging,
-                      c.food_rays_through_walls, self.cell, self.nx, self.ny, self._wall_start,
-                      self._wall_index, self._robot_start, self._robot_order, False,
-                      self._food_start, self._food_order, self.readings)
+                      c.food_rays_through_walls, c.width, c.height, self.cell, self.nx, self.ny,
+                      self._wall_start, self._wall_index, self._robot_start, self._robot_order,
+                      False, self._food_start, self._food_order, self._dirs, self._wall,
+                      self._kernels, self._offsets, self.readings)

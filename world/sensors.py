@@ -1,12 +1,15 @@
 """The sensor model and the other per-tick spatial kernels, compiled with numba.
 
-Rays start at the robot's centre; the reading is the distance from the robot's rim to the
-first hit, divided by the sensor range (1.0 = nothing in range, 0.0 = touching). Ray k points
-at heading + the k-th angle of the world's ray layout (comms.tasks.RAY_LAYOUTS). Obstacles are
-walls (zero-thickness segments) and other robots (discs); food rays see only food discs.
-Candidate discs come from a uniform grid whose cell is at least the sensing reach, so a robot
-looks at its 3 x 3 neighbourhood only; candidate walls from the same grid (bin_walls: the walls
-that can be within reach of some point of the cell), so a robot tests those only.
+A robot's readings are its task's sensor groups (comms.tasks.Task.groups), each filled by its
+kernel, a function of the SENSING arguments that `sense` calls by address once it has found every
+robot's rays and their first walls: obstacle_rays (walls and other robots) and food_rays (food
+items) here. Rays start at the robot's centre; a ray's reading is the distance from the robot's
+rim to the first hit, divided by the sensor range (1.0 = nothing in range, 0.0 = touching). Ray
+k points at heading + the k-th angle of the world's ray layout (comms.tasks.RAY_LAYOUTS). Walls
+are zero-thickness segments, robots and food items discs. Candidate discs come from a uniform
+grid whose cell is at least the sensing reach, so a robot looks at its 3 x 3 neighbourhood only;
+candidate walls from the same grid (bin_walls: the walls that can be within reach of some point
+of the cell), so a robot tests those only.
 
 Headings enter as their unit vectors, heading (N, 2) = (cos, sin) of each robot's angle,
 computed once per change of angle (read_poses, and World.place) for the kernels that need them.
@@ -14,9 +17,17 @@ computed once per change of angle (read_poses, and World.place) for the kernels 
 All parameters are arguments (a cached kernel bakes imported globals in as constants).
 """
 
-import numpy as np
+import importlib
+import inspect
+from collections.abc import Callable
 
+import numpy as np
+from numba import types
+from numba.core.dispatcher import Dispatcher
+
+from comms import jit
 from comms.jit import kernel
+from comms.tasks import SensorGroup, Task
 from world import arena
 from world.arena import point_segment_distance
 
@@ -115,42 +126,81 @@ def bin_walls(walls: np.ndarray, reach: float, cell: float, nx: int, ny: int,
     return count
 
 
-@kernel(depends=(arena,))
+SENSING = (
+    ("positions", types.float64[:, ::1]),
+    ("heading", types.float64[:, ::1]),
+    ("dirs", types.float64[:, :, ::1]),
+    ("wall", types.float64[:, ::1]),
+    ("walls", types.float64[:, ::1]),
+    ("food", types.float64[:, ::1]),
+    ("robot_radius", types.float64),
+    ("food_radius", types.float64),
+    ("sensor_range", types.float64),
+    ("food_through_walls", types.boolean),
+    ("width", types.float64),
+    ("height", types.float64),
+    ("cell", types.float64),
+    ("nx", types.int64),
+    ("ny", types.int64),
+    ("robot_start", types.int64[::1]),
+    ("robot_order", types.int64[::1]),
+    ("food_start", types.int64[::1]),
+    ("food_order", types.int64[::1]),
+    ("out", types.float64[:, ::1]),
+    ("offset", types.int64),
+)
+"""A sensor group's kernel (comms.tasks.SensorGroup) is a function of these arguments, in this
+order and named so, that fills columns offset.. of out (N, S + 2), one row per robot: positions
+(N, 2), heading (N, 2) = (cos, sin) of each angle, dirs (N, R, 2) the unit vector of each robot's
+ray k (the world's ray layout), wall (N, R) the distance from the centre along each ray to its
+first wall (-1: none of the walls within reach), walls (W, 4), food (F, 2) (F = 0 without food),
+the world's radii, sensor range, food_rays_through_walls and arena size, and the grid of
+bin_points: cell, nx x ny cells, robots and food binned (robot_order[robot_start[c]:robot_start[c
++ 1]] are the robots of cell c = cy * nx + cx; food likewise, binned only in a task with food)."""
+SENSING_TYPES = tuple(t for _, t in SENSING)
+call_group = jit.caller(SENSING_TYPES)
+"""call_group(address, (the SENSING arguments)): a group's kernel from compiled code."""
+
+
+@kernel
+def cell_of(x: float, cell: float, n: int) -> int:
+    """The grid column (or row) of coordinate x, clamped to the grid's n cells."""
+    return min(n - 1, max(0, int(x / cell)))
+
+
+@kernel(depends=(arena, jit))
 def sense(positions: np.ndarray, heading: np.ndarray, food: np.ndarray, walls: np.ndarray,
           robot_radius: float, food_radius: float, sensor_range: float,
           ray_cos: np.ndarray, ray_sin: np.ndarray, with_food: bool, food_through_walls: bool,
-          cell: float, nx: int, ny: int, wall_start: np.ndarray, wall_index: np.ndarray,
-          robot_start: np.ndarray, robot_order: np.ndarray, food_binned: bool,
-          food_start: np.ndarray, food_order: np.ndarray, out: np.ndarray) -> None:
-    """Fill the first columns of out (N, >= n_rays or 2*n_rays): obstacle readings, then food
-    readings (the rows may go on: the world's readings rows end with the odometry). Food rays see
-    through robots; through walls too unless `food_through_walls` is false, when a food item
-    behind the first wall on a ray is not seen. wall_start, wall_index: bin_walls of `walls` for
-    the reach robot_radius + sensor_range (a robot outside the grid tests every wall).
-    food_binned: food_start and food_order already hold bin_points of `food` (collect_food's,
-    when no item moved since)."""
+          width: float, height: float, cell: float, nx: int, ny: int, wall_start: np.ndarray,
+          wall_index: np.ndarray, robot_start: np.ndarray, robot_order: np.ndarray,
+          food_binned: bool, food_start: np.ndarray, food_order: np.ndarray, dirs: np.ndarray,
+          wall: np.ndarray, kernels: np.ndarray, offsets: np.ndarray, out: np.ndarray) -> None:
+    """The readings of every robot: robots (and, with food, food items) binned, each robot's rays
+    (dirs) and their first walls (wall), then each sensor group's kernel, at `kernels` (addresses,
+    group_addresses), filling the columns from its offset on (the rows may go on: the world's
+    readings rows end with the odometry). wall_start, wall_index: bin_walls of `walls` for the
+    reach robot_radius + sensor_range (a robot outside the grid tests every wall). food_binned:
+    food_start and food_order already hold bin_points of `food` (collect_food's, when no item
+    moved since)."""
     n = positions.shape[0]
     n_walls = walls.shape[0]
     n_rays = ray_cos.shape[0]
     reach = robot_radius + sensor_range
     bin_points(positions, n, cell, nx, ny, robot_start, robot_order)
-    n_food = food.shape[0] if with_food else 0
     if with_food and not food_binned:
-        bin_points(food, n_food, cell, nx, ny, food_start, food_order)
-    dirs = np.empty((n_rays, 2))
-    best = np.empty(n_rays)
-    wall = np.full(n_rays, -1.0)
+        bin_points(food, food.shape[0], cell, nx, ny, food_start, food_order)
     for i in range(n):
         px = positions[i, 0]
         py = positions[i, 1]
         ca = heading[i, 0]
         sa = heading[i, 1]
         for k in range(n_rays):
-            dirs[k, 0] = ca * ray_cos[k] - sa * ray_sin[k]
-            dirs[k, 1] = sa * ray_cos[k] + ca * ray_sin[k]
-            best[k] = -1.0
-        cxi = min(nx - 1, max(0, int(px / cell)))
-        cyi = min(ny - 1, max(0, int(py / cell)))
+            dirs[i, k, 0] = ca * ray_cos[k] - sa * ray_sin[k]
+            dirs[i, k, 1] = sa * ray_cos[k] + ca * ray_sin[k]
+            wall[i, k] = -1.0
+        cxi = cell_of(px, cell, nx)
+        cyi = cell_of(py, cell, ny)
         inside = 0.0 <= px < nx * cell and 0.0 <= py < ny * cell
         first = wall_start[cyi * nx + cxi] if inside else 0
         last = wall_start[cyi * nx + cxi + 1] if inside else n_walls
@@ -160,13 +210,33 @@ def sense(positions: np.ndarray, heading: np.ndarray, food: np.ndarray, walls: n
             if point_segment_distance(px, py, x0, y0, x1, y1) > reach:
                 continue
             for k in range(n_rays):
-                s = ray_segment(px, py, dirs[k, 0], dirs[k, 1], x0, y0, x1, y1)
-                if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
-                    best[k] = s
-        if not food_through_walls:
-            for k in range(n_rays):
-                wall[k] = best[k]
-        lim = (reach + robot_radius) ** 2
+                s = ray_segment(px, py, dirs[i, k, 0], dirs[i, k, 1], x0, y0, x1, y1)
+                if s >= 0.0 and (wall[i, k] < 0.0 or s < wall[i, k]):
+                    wall[i, k] = s
+    for g in range(kernels.shape[0]):
+        call_group(kernels[g], (positions, heading, dirs, wall, walls, food, float(robot_radius),
+                                float(food_radius), float(sensor_range), food_through_walls,
+                                float(width), float(height), float(cell), nx, ny, robot_start,
+                                robot_order, food_start, food_order, out, offsets[g]))
+
+
+@kernel
+def obstacle_rays(positions, heading, dirs, wall, walls, food, robot_radius, food_radius,
+                  sensor_range, food_through_walls, width, height, cell, nx, ny, robot_start,
+                  robot_order, food_start, food_order, out, offset) -> None:
+    """The obstacle group (SENSING): each ray's first hit among the walls and the other robots'
+    discs."""
+    n_rays = dirs.shape[1]
+    best = np.empty(n_rays)
+    reach = robot_radius + sensor_range
+    lim = (reach + robot_radius) ** 2
+    for i in range(positions.shape[0]):
+        px = positions[i, 0]
+        py = positions[i, 1]
+        for k in range(n_rays):
+            best[k] = wall[i, k]
+        cxi = cell_of(px, cell, nx)
+        cyi = cell_of(py, cell, ny)
         for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
             for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
                 c = gy * nx + gx
@@ -179,17 +249,32 @@ def sense(positions: np.ndarray, heading: np.ndarray, food: np.ndarray, walls: n
                     if dx * dx + dy * dy > lim:
                         continue
                     for k in range(n_rays):
-                        s = ray_disc(px, py, dirs[k, 0], dirs[k, 1],
+                        s = ray_disc(px, py, dirs[i, k, 0], dirs[i, k, 1],
                                      positions[j, 0], positions[j, 1], robot_radius)
                         if s >= 0.0 and (best[k] < 0.0 or s < best[k]):
                             best[k] = s
         for k in range(n_rays):
-            out[i, k] = activation(best[k], robot_radius, sensor_range)
-        if not with_food:
-            continue
+            out[i, offset + k] = activation(best[k], robot_radius, sensor_range)
+
+
+@kernel
+def food_rays(positions, heading, dirs, wall, walls, food, robot_radius, food_radius,
+              sensor_range, food_through_walls, width, height, cell, nx, ny, robot_start,
+              robot_order, food_start, food_order, out, offset) -> None:
+    """The food group (SENSING): each ray's first hit among the food items' discs, through
+    robots; through walls too unless `food_through_walls` is false, when an item behind the
+    ray's first wall is not seen."""
+    n_rays = dirs.shape[1]
+    best = np.empty(n_rays)
+    reach = robot_radius + sensor_range
+    lim = (reach + food_radius) ** 2
+    for i in range(positions.shape[0]):
+        px = positions[i, 0]
+        py = positions[i, 1]
         for k in range(n_rays):
             best[k] = -1.0
-        lim = (reach + food_radius) ** 2
+        cxi = cell_of(px, cell, nx)
+        cyi = cell_of(py, cell, ny)
         for gy in range(max(0, cyi - 1), min(ny, cyi + 2)):
             for gx in range(max(0, cxi - 1), min(nx, cxi + 2)):
                 c = gy * nx + gx
@@ -200,13 +285,47 @@ def sense(positions: np.ndarray, heading: np.ndarray, food: np.ndarray, walls: n
                     if dx * dx + dy * dy > lim:
                         continue
                     for k in range(n_rays):
-                        s = ray_disc(px, py, dirs[k, 0], dirs[k, 1], food[j, 0], food[j, 1],
+                        s = ray_disc(px, py, dirs[i, k, 0], dirs[i, k, 1], food[j, 0], food[j, 1],
                                      food_radius)
                         if s >= 0.0 and (best[k] < 0.0 or s < best[k]) and \
-                                (wall[k] < 0.0 or s < wall[k]):
+                                (food_through_walls or wall[i, k] < 0.0 or s < wall[i, k]):
                             best[k] = s
         for k in range(n_rays):
-            out[i, n_rays + k] = activation(best[k], robot_radius, sensor_range)
+            out[i, offset + k] = activation(best[k], robot_radius, sensor_range)
+
+
+_KERNELS: dict[str, Callable] = {}
+"""Each group kernel resolved so far, by its "module:function" (kept alive: the world calls
+its compiled code by address)."""
+
+
+def group_kernel(group: SensorGroup) -> Callable:
+    """The compiled kernel of `group`: its "module:function" imported (a plain Python function
+    compiled with comms.jit.kernel), checked to take the SENSING arguments by name."""
+    found = _KERNELS.get(group.kernel)
+    if found is not None:
+        return found
+    module, _, name = group.kernel.partition(":")
+    try:
+        function = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as e:
+        raise ValueError(f"sensor group {group.name}: cannot import its kernel {group.kernel!r} "
+                         f"({type(e).__name__}: {e})") from None
+    if not isinstance(function, Dispatcher):
+        function = jit.kernel(function)
+    names = tuple(inspect.signature(function.py_func).parameters)
+    if names != tuple(n for n, _ in SENSING):
+        raise ValueError(f"sensor group {group.name}: its kernel {group.kernel} takes "
+                         f"({', '.join(names)}), not world.sensors.SENSING's arguments")
+    _KERNELS[group.kernel] = function
+    return function
+
+
+def group_addresses(task: Task) -> tuple[np.ndarray, np.ndarray]:
+    """(addresses, offsets) of the task's sensor groups, in order, as `sense` takes them."""
+    addresses = [jit.address(group_kernel(p.group), SENSING_TYPES) for p in task.groups]
+    return (np.array(addresses, dtype=np.int64),
+            np.array([p.offset for p in task.groups], dtype=np.int64))
 
 
 @kernel

@@ -31,9 +31,11 @@ def update(resume: bool, raw: np.ndarray, positions: np.ndarray, angles: np.ndar
            cell: float, nx: int, ny: int, wall_start: np.ndarray, wall_index: np.ndarray,
            robot_start: np.ndarray, robot_order: np.ndarray, food_start: np.ndarray,
            food_order: np.ndarray, collected_by: np.ndarray, collected: np.ndarray,
-           uniforms: np.ndarray, state: np.ndarray) -> int:
+           uniforms: np.ndarray, state: np.ndarray, dirs: np.ndarray, wall: np.ndarray,
+           kernels: np.ndarray, offsets: np.ndarray) -> int:
     """Poses from pymunk's records `raw` (read_poses), food taken (collect_food) and put back,
-    then the readings (sense); returns DONE, REFILL or CROWDED (state: NEXT .. TAKEN)."""
+    then the readings (sense: the sensor groups' kernels at `kernels`, their columns from
+    `offsets`); returns DONE, REFILL or CROWDED (state: NEXT .. TAKEN)."""
     if not resume:
         read_poses(raw, positions, angles, heading, readings, max_speed, max_turn)
         state[NEXT] = 0
@@ -70,7 +72,7 @@ def update(resume: bool, raw: np.ndarray, positions: np.ndarray, angles: np.ndar
                     break
         state[NEXT] = n_food
     sense(positions, heading, food, walls, robot_radius, food_radius, sensor_range, ray_cos,
-          ray_sin, with_food, food_through_walls, cell, nx, ny, wall_start, wall_index,
-          robot_start, robot_order, with_food and state[TAKEN] == 0, food_start, food_order,
-          readings)
+          ray_sin, with_food, food_through_walls, width, height, cell, nx, ny, wall_start,
+          wall_index, robot_start, robot_order, with_food and state[TAKEN] == 0, food_start,
+          food_order, dirs, wall, kernels, offsets, readings)
     return DONE
