@@ -12,7 +12,6 @@ from analysis.rundir import (
     write_json_atomic,
     write_text_atomic,
 )
-from comms.tasks import N_RAYS
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation
@@ -23,11 +22,8 @@ PROGRESS_EVERY = 1024
 def observe_world(rec, sim: Simulation, tick: int) -> None:
     """The world at `tick` (before it is stepped), as the distributed recorder sees it."""
     w = sim.world
-    rays = w.sensors if rec.record_rays else None
     rec.world_state(tick, w.positions, w.angles, ~sim.robots.evaluating,
-                    w.food if w.foraging else None,
-                    None if rays is None else rays[:, :N_RAYS],
-                    None if rays is None or not w.foraging else rays[:, N_RAYS:])
+                    w.food if w.foraging else None, w.sensors if rec.record_rays else None)
 
 
 def observe_deliveries(rec, sim: Simulation, tick: int) -> None:

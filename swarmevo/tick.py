@@ -25,7 +25,7 @@ from comms import jit
 from comms.broker import Broker, Deliveries, drops, in_range_pairs
 from comms.generation import GenerationRecord
 from comms.jit import kernel
-from comms.tasks import N_RAYS
+from comms.tasks import OBSTACLE
 from robot import behaviour, controller, medea
 from robot.jit import compiled
 from robot.medea import RobotBatch
@@ -175,7 +175,7 @@ class CompiledTick:
         c = w.config
         self._pools, self._uniforms = r.heard_sender, b.uniforms
         self._args = (
-            self.route, r.behaviour, N_RAYS, r.max_speed, r.max_turn, r.genomes, w.readings,
+            self.route, r.behaviour, OBSTACLE.width, r.max_speed, r.max_turn, r.genomes, w.readings,
             r.previous_t, r.previous_r, r.actions, r.evaluating, r.n_sensors, r.remaining,
             r.credited, r.due, r.counts, w.positions,
             self._listening, self.broker.config.range, self._senders, self._receivers,

@@ -16,6 +16,7 @@ from rerun.chunk import RrdReader
 
 from analysis.live import rrd_writer as R
 from analysis.offline import rrd_reader as rrd
+from comms.tasks import NAVIGATION
 from tests.helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,7 +66,7 @@ def record(path: Path, data: list[dict], **kw) -> None:
         for d in data:
             t = d["tick"]
             rec.world_state(t, d["positions"], d["angles"], d["listening"], d["food"],
-                            d["obstacle_rays"], d["food_rays"])
+                            np.hstack((d["obstacle_rays"], d["food_rays"])))
             rec.deliveries(t, d["senders"], d["receivers"], d["lost_senders"], d["lost_receivers"])
             for i, g, end, f in robot:
                 if end == t:
@@ -135,8 +136,8 @@ def test_one_annotation_context_names_and_colours_every_class(recorded) -> None:
     [context] = rec.static[""]["AnnotationContext:context"]  # at the root: for every view
     got = {c["class_id"]: (c["class_description"]["info"]["label"], c["class_description"]["info"]["color"])
            for c in context}
-    assert got == {c.id: (c.label, c.rgba) for c in R.CLASSES}
-    assert len({c.rgba for c in R.CLASSES}) == len(R.CLASSES)
+    assert got == {c.id: (c.label, c.rgba) for c in R.classes()}
+    assert len({c.rgba for c in R.classes()}) == len(R.classes())
     for entity, style in ((R.ROBOTS, None), (R.WALLS, R.WALL), (R.TRAILS, R.TRAIL), (R.HEADINGS, R.HEADING),
                           (R.DELIVERED, R.DELIVERED_STYLE), (R.LOST, R.LOST_STYLE)):
         static = rec.static[entity]
@@ -151,19 +152,31 @@ def test_one_annotation_context_names_and_colours_every_class(recorded) -> None:
     # heads of 7-8 px at any zoom (UI points; was 1 point, heads of 2 px)
     assert rec.static[R.LOST]["Arrows2D:radii"] == rec.static[R.DELIVERED]["Arrows2D:radii"] == [-2.5]
     legend = {e for e in rec.entities if e.startswith(R.LEGEND + "/") and e.endswith("/name")}
-    assert {rec.static[e]["Points2D:labels"][0] for e in legend} == {c.label for c in R.CLASSES}
+    assert {rec.static[e]["Points2D:labels"][0] for e in legend} == {c.label for c in R.classes()}
 
 
 def test_a_task_without_food_has_no_food_in_its_legend_or_notes(tmp_path: Path, data) -> None:
     path = tmp_path / "recording.rrd"
-    record(path, data[:30], food=False)
+    record(path, data[:30], task=NAVIGATION)
     rec = rrd.read(path)
     names = {rec.static[e]["Points2D:labels"][0] for e in rec.entities
              if e.startswith(R.LEGEND + "/") and e.endswith("/name")}
-    assert names == {c.label for c in R.CLASSES} - {R.FOOD_STYLE.label, R.FOOD_RAY.label} - \
+    assert names == {c.label for c in R.classes()} - {R.FOOD_STYLE.label, R.FOOD_RAY.label} - \
         {R.OBSTACLE_RAY.label}  # no rays recorded either
     assert "food" not in rec.static[R.NOTES]["TextDocument:text"][0]
-    assert R.legend_classes(food=False, rays=True) == tuple(c for c in R.CLASSES if c not in R.FOOD_CLASSES)
+    assert R.legend_classes(NAVIGATION, rays=True) == \
+        tuple(c for c in R.classes() if c not in (R.FOOD_STYLE, R.FOOD_RAY))
+
+
+def test_rays_are_drawn_for_the_ray_groups_of_the_task_only(tmp_path: Path, data) -> None:
+    path = tmp_path / "recording.rrd"
+    with R.Recording(path, config_toml=CONFIG, walls=WALLS, robot_radius=RADIUS, food_radius=1.5, n_robots=N,
+                     every=EVERY, sensor_range=RANGE, record_rays=True, task=NAVIGATION) as rec:
+        for d in data[:30]:
+            rec.world_state(d["tick"], d["positions"], d["angles"], d["listening"], None, d["obstacle_rays"])
+    got = rrd.read(path)
+    assert R.OBSTACLE_RAYS in got.entities and R.FOOD_RAYS not in got.entities
+    assert R.OBSTACLE_RAYS == "arena/rays/obstacle" and R.OBSTACLE_RAY.id == R.FIRST_RAY_CLASS
 
 
 def test_arena_is_stored_in_the_run_coordinates_under_a_frame_the_viewer_draws_y_up(recorded, data) -> None:

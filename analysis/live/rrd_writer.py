@@ -13,7 +13,7 @@ looks at it from the root, where it is drawn y up. The tooltip of a hovered item
 the run's coordinates; its first line, "Hover position", is the view's own frame and reads (x, -y, z).
 
 What is shown (entity paths are the module constants below); colours, names, draw order and line
-widths come from one ``Style`` per class (``CLASSES``, also the annotation context and the legend):
+widths come from one ``Style`` per class (``classes()``, also the annotation context and the legend):
 
 - ``config``: the run's resolved configuration (TOML in a markdown document), static;
   ``notes``: how to read the views, static; ``legend/*``: a swatch and a name per class the task draws.
@@ -32,8 +32,10 @@ widths come from one ``Style`` per class (``CLASSES``, also the annotation conte
   since the previous recorded tick, drawn between the robots' positions at t; a lost
   arrow stops halfway and is drawn above the delivered ones, so a pair with both
   outcomes in one window shows both. Arrows lie under the robots, so one never hides a robot it passes.
-- ``arena/rays/obstacle`` and ``.../food`` (only with ``record_rays``): each ray from
-  the robot's rim to the sensed distance (activation x sensor range).
+- ``arena/rays/<group>`` (only with ``record_rays``), e.g. ``arena/rays/obstacle`` and ``.../food``:
+  for each sensor group of the task drawn as rays (comms.tasks.SensorGroup.ray_rgba), its columns of
+  the readings (``Task.groups``) as rays from the robot's rim to the sensed distance (activation x
+  sensor range), in the group's colour.
 - ``fitness/swarm``: F_s per generation; ``fitness/robots``: lower quartile, median and
   upper quartile of the robots' fitness per generation (once every robot finished it);
   ``fitness/robot/<id>``: each robot's fitness at the end of each of its generations
@@ -61,7 +63,7 @@ import rerun.blueprint as rrb
 from analysis.rundir import RECORDING
 from comms import tasks
 from comms.runconfig import RunConfig
-from comms.tasks import ray_angles
+from comms.tasks import SensorGroup, Task, ray_angles
 from world.config import WorldConfig
 
 log = logging.getLogger(__name__)
@@ -84,8 +86,7 @@ TRAILS = "arena/trails"
 FOOD = "arena/food"
 DELIVERED = "arena/transfers/delivered"
 LOST = "arena/transfers/lost"
-OBSTACLE_RAYS = "arena/rays/obstacle"
-FOOD_RAYS = "arena/rays/food"
+RAYS = "arena/rays"
 ROBOT_FITNESS = "fitness/robot"
 FITNESS_QUARTILES = "fitness/robots"
 SWARM_FITNESS = "fitness/swarm"
@@ -125,8 +126,6 @@ class Style(NamedTuple):
 
 
 TRAIL = Style(3, "trail", 0x17B5B5A0, 10.0, -1.0)
-OBSTACLE_RAY = Style(8, "obstacle ray", 0xA0A0A080, 15.0, -0.5)
-FOOD_RAY = Style(9, "food ray", 0x2CA02C80, 15.0, -0.5)
 FOOD_STYLE = Style(4, "food", 0x2CA02CFF, 20.0)
 DELIVERED_STYLE = Style(6, "genome delivered", 0xA24BFFFF, 24.0, -2.5)
 LOST_STYLE = Style(7, "genome lost", 0xFF2020FF, 25.0, -2.5)
@@ -134,14 +133,42 @@ WALL = Style(5, "wall", 0x808080FF, 28.0, -1.0)
 EVALUATING = Style(0, "evaluating robot", 0x2F6FE4FF, 30.0)
 LISTENING = Style(1, "listening robot", 0xF39C12FF, 30.0)
 HEADING = Style(2, "heading", 0xFFFFFFFF, 31.0, -0.75)
-CLASSES = tuple(sorted((EVALUATING, LISTENING, HEADING, TRAIL, FOOD_STYLE, WALL, DELIVERED_STYLE, LOST_STYLE,
-                        OBSTACLE_RAY, FOOD_RAY), key=lambda c: c.id))
-"""Every colour the arena uses, by class id (robots' class id = listening); arrows lie under the robots
-(and above food and trails), so an arrow never hides a robot it passes. An arrow's width sets its head
-(rerun draws it twice as wide as the shaft): 2.5 UI points give heads 7-8 px across and shafts 4-5 px at
-any zoom, a direction one reads in a default-sized arena (robots 10 px across) as in a small one."""
-FOOD_CLASSES = (FOOD_STYLE, FOOD_RAY)
-RAY_CLASSES = (OBSTACLE_RAY, FOOD_RAY)
+BASE_CLASSES = (EVALUATING, LISTENING, HEADING, TRAIL, FOOD_STYLE, WALL, DELIVERED_STYLE, LOST_STYLE)
+"""The arena's classes but the rays (ray_style), by class id (robots' class id = listening); arrows lie
+under the robots (and above food and trails), so an arrow never hides a robot it passes. An arrow's width
+sets its head (rerun draws it twice as wide as the shaft): 2.5 UI points give heads 7-8 px across and
+shafts 4-5 px at any zoom, a direction one reads in a default-sized arena (robots 10 px across) as in a
+small one."""
+FIRST_RAY_CLASS = 8
+"""The class id of the first sensor group's rays; group k of SENSOR_GROUPS has FIRST_RAY_CLASS + k."""
+
+
+def ray_style(group: SensorGroup) -> Style:
+    """How the rays of a sensor group drawn as rays are drawn: its colour (SensorGroup.ray_rgba), its
+    class id from its place in SENSOR_GROUPS, under the robots."""
+    return Style(FIRST_RAY_CLASS + list(tasks.SENSOR_GROUPS).index(group.name), f"{group.name} ray",
+                 group.ray_rgba, 15.0, -0.5)
+
+
+def ray_entity(group: SensorGroup) -> str:
+    """Entity path of a sensor group's rays."""
+    return f"{RAYS}/{group.name}"
+
+
+OBSTACLE_RAYS, FOOD_RAYS = ray_entity(tasks.OBSTACLE), ray_entity(tasks.FOOD)
+OBSTACLE_RAY, FOOD_RAY = ray_style(tasks.OBSTACLE), ray_style(tasks.FOOD)
+
+
+def classes() -> tuple[Style, ...]:
+    """Every colour the arena uses, by class id: BASE_CLASSES and the rays of every sensor group drawn
+    as rays."""
+    rays = (ray_style(g) for g in tasks.SENSOR_GROUPS.values() if g.ray_rgba is not None)
+    return tuple(sorted((*BASE_CLASSES, *rays), key=lambda c: c.id))
+
+
+def ray_groups(task: Task) -> tuple[tasks.Placed, ...]:
+    """The task's sensor groups drawn as rays, with their columns."""
+    return tuple(p for p in task.groups if p.group.ray_rgba is not None)
 
 LEGEND_CELL = (8.0, 2.4)
 """Width and height of a legend cell, in the legend view's units."""
@@ -186,10 +213,12 @@ def quartile_bars_entity(key: str) -> str:
     return f"{QUARTILE_BARS}/{key}"
 
 
-def legend_classes(food: bool, rays: bool) -> tuple[Style, ...]:
-    """The classes a run draws, in legend order: no food or food rays in a task without food, no rays
-    unless recorded."""
-    return tuple(c for c in CLASSES if (food or c not in FOOD_CLASSES) and (rays or c not in RAY_CLASSES))
+def legend_classes(task: Task, rays: bool) -> tuple[Style, ...]:
+    """The classes a run of `task` draws, in legend order: food only in a task with food, the rays of the
+    task's ray groups only when recorded."""
+    drawn = [c for c in BASE_CLASSES if task.food or c != FOOD_STYLE]
+    drawn += [ray_style(p.group) for p in ray_groups(task)] if rays else []
+    return tuple(sorted(drawn, key=lambda c: c.id))
 
 
 def bounding_box(walls: np.ndarray) -> tuple[float, float, float, float]:
@@ -295,12 +324,13 @@ def arena_bounds(bounds: tuple[float, float, float, float], margin: float) -> rr
 
 
 def default_blueprint(trail_ticks: int, bounds: tuple[float, float, float, float] | None = None,
-                      every: int = DEFAULT_EVERY, legend: tuple[Style, ...] = CLASSES,
+                      every: int = DEFAULT_EVERY, legend: tuple[Style, ...] | None = None,
                       margin: float = 0.0) -> rrb.Blueprint:
     """Arena on the left (bounds = x0, x1, y0, y1 of the arena, ``margin`` the outer wall's thickness;
-    trails as a sliding window of ``trail_ticks``), fitness by generation, the ``legend`` classes,
+    trails as a sliding window of ``trail_ticks``), fitness by generation, the ``legend`` classes (all),
     notes and config on the right; the time panel on ``tick``, paused (so that scrubbing does not play
     either), playing one recorded tick (``every`` ticks) per frame when asked."""
+    legend = classes() if legend is None else legend
     trail_range = rrb.VisibleTimeRanges(
         timeline=TICK,
         start=rrb.TimeRangeBoundary.cursor_relative(seq=-trail_ticks),
@@ -381,7 +411,7 @@ class Recording:
                  ray_layout: str = WorldConfig.ray_layout, live: bool = False,
                  live_url: str | None = None, application_id: str = "swarmevo",
                  chunk_rows: int = 512, flush_seconds: float = 2.0, trail_ticks: int | None = None,
-                 food: bool = True) -> None:
+                 task: Task = tasks.FORAGING) -> None:
         """Open ``path`` for writing and, with ``live``, also stream to a running viewer at ``live_url``.
 
         ``every``: record one tick in ``every``. ``chunk_rows``: recorded ticks buffered
@@ -389,7 +419,8 @@ class Recording:
         since the last flush (checked on recorded ticks only), so that a slow
         (distributed) run or a live viewer sees data promptly and a killed process loses
         little. ``trail_ticks``: length of the trails in the default blueprint (6 * every).
-        ``food``: whether the task has food (its legend and notes name food only then).
+        ``task``: the run's task: its sensor groups drawn as rays, and whether it has food (its legend and
+        notes name food only then).
         """
         if every < 1 or chunk_rows < 1:
             raise ValueError(f"every and chunk_rows must be >= 1, got {every}, {chunk_rows}")
@@ -401,8 +432,9 @@ class Recording:
         self.sensor_range = float(sensor_range)
         self.ray_layout = ray_layout
         self.record_rays = bool(record_rays)
-        self.food = bool(food)
-        self.legend = legend_classes(self.food, self.record_rays)
+        self.food = task.food
+        self.ray_groups = ray_groups(task) if self.record_rays else ()
+        self.legend = legend_classes(task, self.record_rays)
         self.chunk_rows = int(chunk_rows)
         self.flush_seconds = float(flush_seconds)
         self.trail_ticks = int(trail_ticks if trail_ticks is not None else TRAIL_RECORDED * self.every)
@@ -430,7 +462,7 @@ class Recording:
         self._pending: tuple[list, list, list, list] = ([], [], [], [])
         self._arrows = {DELIVERED: _Arrows(1.0), LOST: _Arrows(0.5)}
         self._ray_ticks: list[int] = []
-        self._ray_rows: dict[str, list[np.ndarray]] = {OBSTACLE_RAYS: [], FOOD_RAYS: []}
+        self._ray_rows: dict[str, list[np.ndarray]] = {ray_entity(p.group): [] for p in self.ray_groups}
         # fitness: per-robot rows are many small series, flushed every ~8 generations
         self._fitness: list[tuple[int, int, int, float]] = []
         self._series: list[list[float]] = [[] for _ in range(n)]  # each robot's fitness, in order
@@ -459,17 +491,17 @@ class Recording:
     # ----- per-tick calls (hot path) -----
 
     def world_state(self, tick: int, positions: np.ndarray, angles: np.ndarray, listening: np.ndarray,
-                    food: np.ndarray | None, obstacle_rays: np.ndarray | None = None,
-                    food_rays: np.ndarray | None = None) -> None:
+                    food: np.ndarray | None, sensors: np.ndarray | None = None) -> None:
         """Record the world at ``tick`` if ``tick % every == 0``; otherwise return at once.
 
-        positions (N, 2), angles (N,) rad, listening (N,) bool, food (F, 2) or None;
-        rays (N, 8) activations (distance / sensor range), only used with ``record_rays``.
+        positions (N, 2), angles (N,) rad, listening (N,) bool, food (F, 2) or None; sensors (N, S) the
+        readings' sensor columns (the task's groups, activations = distance / sensor range), only used
+        with ``record_rays``: each ray group's columns drawn as its rays.
         """
         if tick % self.every or self._off:
             return
         try:
-            self._record(int(tick), positions, angles, listening, food, obstacle_rays, food_rays)
+            self._record(int(tick), positions, angles, listening, food, sensors)
         except Exception:  # an observer must never stop the run
             self._fail("recording tick %d failed", tick)
 
@@ -564,7 +596,7 @@ class Recording:
 
     def _log_static(self, config_toml: str, walls: np.ndarray) -> None:
         rec = self._rec
-        rec.log("/", rr.AnnotationContext([(c.id, c.label, c.rgba) for c in CLASSES]), static=True)
+        rec.log("/", rr.AnnotationContext([(c.id, c.label, c.rgba) for c in classes()]), static=True)
         rec.log(CONFIG, rr.TextDocument(f"```toml\n{config_toml}\n```", media_type=rr.MediaType.MARKDOWN),
                 static=True)
         rec.log(NOTES, rr.TextDocument(notes(self.every, self.trail_ticks, self.food),
@@ -576,8 +608,7 @@ class Recording:
             radii=[self.robot_radius], labels=[str(i) for i in range(self.n_robots)], show_labels=False,
             draw_order=[EVALUATING.order]), static=True)
         lines = ((HEADINGS, HEADING), (TRAILS, TRAIL))
-        if self.record_rays:
-            lines += ((OBSTACLE_RAYS, OBSTACLE_RAY), (FOOD_RAYS, FOOD_RAY))
+        lines += tuple((ray_entity(p.group), ray_style(p.group)) for p in self.ray_groups)
         for entity, style in lines:
             rec.log(entity, rr.LineStrips2D.from_fields(**_drawn_as(style)), static=True)
         for entity, style in ((DELIVERED, DELIVERED_STYLE), (LOST, LOST_STYLE)):
@@ -615,8 +646,7 @@ class Recording:
             self._rec.log(f"{entity}/name", name, static=True)
 
     def _record(self, tick: int, positions: np.ndarray, angles: np.ndarray, listening: np.ndarray,
-                food: np.ndarray | None, obstacle_rays: np.ndarray | None,
-                food_rays: np.ndarray | None) -> None:
+                food: np.ndarray | None, sensors: np.ndarray | None) -> None:
         k = self._rows
         self._ticks[k] = tick
         self._pos[k] = positions
@@ -634,11 +664,11 @@ class Recording:
             codes = np.flatnonzero(pairs)
             pairs[codes] = False
             self._arrows[entity].add(tick, k, codes)
-        if self.record_rays and (obstacle_rays is not None or food_rays is not None):
+        if self.ray_groups and sensors is not None:
             self._ray_ticks.append(tick)
-            for entity, act in ((OBSTACLE_RAYS, obstacle_rays), (FOOD_RAYS, food_rays)):
-                self._ray_rows[entity].append(np.zeros((0, 2, 2), dtype=np.float32) if act is None else
-                                              self._rays(positions, angles, act))
+            for p in self.ray_groups:
+                rows = self._ray_rows[ray_entity(p.group)]
+                rows.append(self._rays(positions, angles, sensors[:, p.columns]))
         if self._rows == self.chunk_rows or time.monotonic() - self._last_flush >= self.flush_seconds:
             self._flush(fitness=len(self._fitness) >= 8 * self.n_robots)
 
@@ -818,7 +848,7 @@ def open_recording(run, world, config_toml: str, walls, out: Path) -> Recording:
                      robot_radius=world.robot_radius, food_radius=world.food_radius,
                      n_robots=run.robots, every=run.record_every, record_rays=run.record_rays,
                      sensor_range=world.sensor_range, ray_layout=world.ray_layout,
-                     live=run.record_live, food=tasks.task(run.task).food)
+                     live=run.record_live, task=tasks.task(run.task))
 
 
 def write_notice(path: Path, application_id: str, recording_id: str, text: str) -> None:
