@@ -54,7 +54,8 @@ class Swarm:
         self.food_events = rng.random(cycle) < food_rate
         self.food_new = rng.uniform(0, ARENA, (cycle, 2))
         self.food_slot = rng.integers(0, n_food, cycle)
-        self.rays = rng.random((997, n, 8))  # only with --rays; a prime cycle that never aligns with `every`
+        rays = rng.random((997, n, 8))  # only with --rays; a prime cycle that never aligns with `every`
+        self.rays = np.concatenate((rays, rays), axis=2)  # the sensor columns: obstacle, food rays
         empty = np.zeros(0, dtype=np.int64)
         self.sent: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         n_pairs = 0
@@ -84,7 +85,7 @@ def segment(swarm: Swarm, rec: Recording | None, start: int, ticks: int, rays: b
         ray = swarm.rays[t % len(swarm.rays)] if rays else None
         ended, generation_done = swarm.ends[c].tolist(), t % swarm.period == 0
         if rec is not None:
-            rec.world_state(t, pos, ang, listening, food, ray, ray)
+            rec.world_state(t, pos, ang, listening, food, ray)
             rec.deliveries(t, s, r, ls, lr)
             for robot in ended:  # ~50 generation records per 2200 ticks
                 rec.generation(robot, t // swarm.period, t, float(robot))
