@@ -63,7 +63,8 @@ BROKER_UP = 32     # the world sees a broker: a robot listening at t - 1 waits f
 
 
 def n_sensors(task: str) -> int:
-    """Sensor readings per robot in SENSE for the task named `task` (comms/tasks.py)."""
+    """Sensor readings per robot in SENSE for the task named `task`: the columns of its sensor
+    groups, in the task's order (comms/tasks.py, Task.groups)."""
     return tasks.task(task).n_sensors
 
 
