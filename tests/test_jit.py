@@ -46,3 +46,50 @@ def test_numba_is_imported_without_scipy_linalg():
     out = subprocess.run([sys.executable, "-c", script], env=dict(os.environ, PYTHONPATH=str(ROOT)),
                          check=True, capture_output=True, text=True).stdout.strip()
     assert out == "False"
+
+
+def test_a_kernel_called_by_address_runs_passes_its_exception_on_and_checks_the_types(tmp_path,
+                                                                                      monkeypatch):
+    import numpy as np
+    import pytest
+    from numba.core.errors import TypingError
+
+    (tmp_path / "by_address.py").write_text(textwrap.dedent("""
+        import numpy as np
+        from numba import types
+
+        from comms import jit
+        from comms.jit import kernel
+
+        SIGNATURE = (types.float64[::1], types.int64)
+        call = jit.caller(SIGNATURE)
+
+        @kernel
+        def add_one(out, k):
+            out[k] += 1.0
+
+        @kernel
+        def divide(out, k):
+            out[k] = 1.0 / k
+
+        @kernel
+        def run(addresses, out):
+            for a in range(addresses.shape[0]):
+                call(addresses[a], (out, a))
+
+        @kernel
+        def run_wrongly(addresses, out):
+            call(addresses[0], (out, 1.0))
+    """))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import by_address as m
+
+    from comms import jit
+    addresses = np.array([jit.address(k, m.SIGNATURE) for k in (m.add_one, m.add_one)])
+    out = np.zeros(2)
+    m.run(addresses, out)
+    assert out.tolist() == [1.0, 1.0]
+    with pytest.raises(ZeroDivisionError):  # divide(out, 0) raises, and run passes it on
+        m.run(np.array([jit.address(m.divide, m.SIGNATURE)]), out)
+    with pytest.raises(TypingError, match="are not of the types"):
+        m.run_wrongly(addresses, out)
