@@ -21,11 +21,11 @@ class World:
     After construction and after every `step`, these arrays hold the current tick's state
     (they are updated in place; copy what you keep):
     positions (N, 2), angles (N,), readings (N, S + 2) = each robot's row as SENSE carries it
-    (comms/tasks.py), whose views are sensors (N, S: the task's sensor groups, `groups` says
-    which columns each fills) and odometry (N, 2) =
-    achieved (v_t, v_r) of the last step, normalised and clipped to [-1, 1]; collected (N,) food
-    items taken in the last step, food (F, 2). Move a robot only with `place` (the world keeps
-    each heading's unit vector, `heading` (N, 2), with its angle).
+    (comms/tasks.py), whose views are sensors (N, S: the task's sensor groups, each in its
+    columns, `groups`) and odometry (N, 2) = achieved (v_t, v_r) of the last step, normalised
+    and clipped to [-1, 1]; collected (N,) food items taken in the last step, food (F, 2).
+    Move a robot only with `place` (the world keeps each heading's unit vector, `heading`
+    (N, 2), with its angle).
 
     step(actions) = command(actions) (the velocities pymunk is given) + advance() (pymunk's
     step, then poses, food and readings: world/update.py).
