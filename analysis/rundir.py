@@ -12,9 +12,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-
-from comms import generation
-from comms.generation import GenerationRecord
+from swarmevo.shared import generation
+from swarmevo.shared.generation import GenerationRecord
 
 SUMMARY = "summary.json"
 FAILURE = "failure.json"

@@ -14,8 +14,8 @@ import threading
 import time
 from pathlib import Path
 
-from comms import protocol as P
-from comms.session import open_session
+from swarmevo.comms.session import open_session
+from swarmevo.shared import protocol as P
 
 
 def processes(tag: str) -> dict[int, str]:

@@ -2,11 +2,13 @@
 
 `observe` is a robot kernel like the rewards (plain Python over sequences, run as it is on lists
 or compiled by numba on arrays, with the same float operations in the same order); `describe`
-turns a robot's sums into the record's descriptor fields (comms/generation.py defines them).
+turns a robot's sums into the record's descriptor fields (shared/generation.py defines them).
 A robot's sums are one row of SLOTS floats, zeroed when its generation starts.
 """
 
 import math
+
+from swarmevo.shared.generation import DESCRIPTORS
 
 TICKS, PATH, X, Y, HEADING, BACKWARD, VR, ABS_VR, FLIPS, LAST_VR, MIN_OBSTACLE = range(11)
 SLOTS = 11
@@ -40,12 +42,15 @@ def observe(sums, credited, readings, n_sensors, n_obstacle, max_speed, max_turn
             s[TICKS] += 1.0
 
 
-def describe(sums) -> tuple[float, float, float, float, float, float, float]:
-    """(path, displacement, backward, mean_vr, mean_abs_vr, flip_rate, min_obstacle) of one
-    robot's sums; 0.0 for a mean over no tick."""
+def describe(sums) -> dict[str, float]:
+    """The behaviour descriptors of one robot's sums, by name (shared/generation.py DESCRIPTORS:
+    path, displacement, backward, mean_vr, mean_abs_vr, flip_rate, min_obstacle); 0.0 for a
+    mean over no tick."""
     s = [float(v) for v in sums]
     n = s[TICKS]
     if n == 0.0:
-        return (0.0,) * 7
-    return (s[PATH], math.sqrt(s[X] * s[X] + s[Y] * s[Y]), s[BACKWARD] / n, s[VR] / n,
-            s[ABS_VR] / n, s[FLIPS] / (n - 1.0) if n > 1.0 else 0.0, s[MIN_OBSTACLE] / n)
+        return dict.fromkeys(DESCRIPTORS, 0.0)
+    return {"path": s[PATH], "displacement": math.sqrt(s[X] * s[X] + s[Y] * s[Y]),
+            "backward": s[BACKWARD] / n, "mean_vr": s[VR] / n, "mean_abs_vr": s[ABS_VR] / n,
+            "flip_rate": s[FLIPS] / (n - 1.0) if n > 1.0 else 0.0,
+            "min_obstacle": s[MIN_OBSTACLE] / n}

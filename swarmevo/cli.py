@@ -6,9 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from comms import tasks
-from robot import selection
 from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, Config, ConfigError, RunConfig, resolve
+from swarmevo.shared import selection, tasks
 
 USAGE = """usage: swarmevo {run,experiment,analyze,view,check,images} ...
 
@@ -170,7 +169,7 @@ def cmd_check(argv: list[str]) -> int:
     if not args.run_dir.is_dir():
         print(f"swarmevo check: no run directory {args.run_dir}", file=sys.stderr)
         return 2
-    from analysis.offline.check import check_run, complete
+    from swarmevo.analysis.offline.check import check_run, complete
     from swarmevo.view import find_rerun
 
     findings = check_run(args.run_dir, find_rerun())
@@ -201,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return experiment(rest)
     if command == "analyze":
-        from analysis.offline.report import main as analyze
+        from swarmevo.analysis.offline.report import main as analyze
 
         return analyze(rest)
     if command == "view":
