@@ -4,14 +4,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from analysis.rundir import (
-    SUMMARY,
-    GenerationsWriter,
-    SwarmFitness,
-    start_run,
-    write_json_atomic,
-    write_text_atomic,
-)
+from analysis.rundir import GenerationsWriter, RunDirectory, SwarmFitness
 from comms.tasks import N_RAYS
 from swarmevo.config import Config
 from swarmevo.progress import Progress
@@ -39,9 +32,8 @@ def observe_deliveries(rec, sim: Simulation, tick: int) -> None:
 def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[str, Any]:
     """Run `config` in this process and write the run directory `out`; returns the summary."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    start_run(out)
-    write_text_atomic(out / "config.toml", config.to_toml())
+    run_dir = RunDirectory(out)
+    run_dir.start(config)
     start = time.perf_counter()
     sim = Simulation(config)
     setup_s = time.perf_counter() - start
@@ -87,10 +79,6 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     broker = sim.broker
     summary = {
         "mode": "inline",
-        "task": config.run.task,
-        "selection": config.run.selection,
-        "robots": config.run.robots,
-        "seed": config.run.seed,
         "ticks": steps,
         "wall_s": wall,
         "setup_s": setup_s,
@@ -104,5 +92,4 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
         "rejected": sim.robots.rejected,
         "food_collected": sim.world.collected_total,
     }
-    write_json_atomic(out / SUMMARY, summary)
-    return summary
+    return run_dir.finish(config.run, summary)

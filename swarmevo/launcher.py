@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.rundir import RECORDS, account_failure, finish_run, read_json, start_run, write_text_atomic
+from analysis.rundir import RunDirectory, account_failure, write_text_atomic
 from comms import access, auth, faults
 from comms import protocol as P
 from comms.runconfig import RunConfig
@@ -44,7 +44,7 @@ class Launch:
     """The processes of one distributed run, and the credentials of its nodes."""
 
     config: Config
-    out: Path
+    run_dir: RunDirectory
     run_id: str = field(default_factory=lambda: secrets.token_hex(6))
     zenoh_config: Path | None = None
     endpoint: str = ""
@@ -74,7 +74,7 @@ class Launch:
     def command(self, role: str, module: str, endpoint: str, *extra: str,
                 listen: bool = False) -> list[str]:
         """The command line of one node; `listen`: it is the run's router, at `endpoint`."""
-        cmd = [sys.executable, "-m", module, "--config", str(self.out / "config.toml"),
+        cmd = [sys.executable, "-m", module, "--config", str(self.run_dir.config_file),
                "--run-id", self.run_id, "--listen" if listen else "--connect", endpoint, *extra]
         if self.zenoh_config:
             cmd += ["--zenoh-config", str(self.zenoh_config)]
@@ -87,9 +87,9 @@ class Launch:
 
     def spawn(self, role: str, name: str, module: str, endpoint: str, *extra: str,
               listen: bool = False) -> Child:
-        log = self.out / "logs" / f"{name}.log"
+        log = self.run_dir.log_file(name)
         cmd = self.command(role, module, endpoint, *extra, listen=listen)
-        with open(self.out / "logs" / "commands.txt", "a", encoding="utf-8") as f:
+        with open(self.run_dir.commands_file, "a", encoding="utf-8") as f:
             f.write(shlex.join(cmd) + "\n")
         with open(log, "wb") as f:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
@@ -196,12 +196,12 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     robots of robot processes the launcher does not start; it prints what each needs (and
     writes it to logs/external.txt) and the world waits for them as for any robot."""
     out = Path(out)
-    (out / "logs").mkdir(parents=True, exist_ok=True)
-    start_run(out)
-    write_text_atomic(out / "config.toml", config.to_toml())
+    run_dir = RunDirectory(out)
+    run_dir.start(config)
+    run_dir.logs_dir.mkdir(exist_ok=True)
     run = config.run
     secure = run.authenticate or run.message_tags
-    launch = Launch(config, out, zenoh_config=zenoh_config, secrets_dir=Path(
+    launch = Launch(config, run_dir, zenoh_config=zenoh_config, secrets_dir=Path(
         tempfile.mkdtemp(prefix="swarmevo-keys-")) if secure else None, external=list(external))
     endpoint = launch.endpoint = listen or f"tcp/127.0.0.1:{free_port()}"
     keys = P.KeyExprs(launch.run_id)
@@ -260,7 +260,7 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
             shutil.rmtree(launch.secrets_dir, ignore_errors=True)
         summary = _finish_summary(launch, failure, time.perf_counter() - start)
     if not summary["ok"]:
-        raise RunFailed(f"distributed run failed: {summary['failure']} (logs in {out / 'logs'})")
+        raise RunFailed(f"distributed run failed: {summary['failure']} (logs in {run_dir.logs_dir})")
     return summary
 
 
@@ -284,8 +284,8 @@ def _announce_external(launch: Launch, external: list[tuple[int, int]]) -> None:
         return
     lines = [shlex.join(launch.command("robot", "robot", launch.endpoint, "--ids", f"{a}-{b}"))
              for a, b in external]
-    write_text_atomic(launch.out / "logs" / "external.txt", "".join(ln + "\n" for ln in lines))
-    print(f"external robots: start each of these (also in {launch.out / 'logs' / 'external.txt'}):",
+    write_text_atomic(launch.run_dir.external_file, "".join(ln + "\n" for ln in lines))
+    print(f"external robots: start each of these (also in {launch.run_dir.external_file}):",
           *lines, sep="\n", flush=True)
 
 
@@ -369,10 +369,9 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
 
 def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[str, Any]:
     """The recorder's account of the run (records.json) with the launcher's view added, written
-    last as summary.json, or as failure.json if the run failed (records or account incomplete):
-    this is the one process that writes them, so a run directory with summary.json is always a
-    finished run."""
-    summary = read_json(launch.out / RECORDS) or {"mode": "distributed", "records_complete": False}
+    last as summary.json, or as failure.json if the run failed (records or account incomplete),
+    by RunDirectory.finish, as every run's outcome is written."""
+    summary = launch.run_dir.records() or {"mode": "distributed", "records_complete": False}
     roles: dict[str, int] = {}
     for c in launch.children:
         roles[c.role] = roles.get(c.role, 0) + 1
@@ -388,4 +387,4 @@ def _finish_summary(launch: Launch, failure: str | None, wall: float) -> dict[st
         failure = "the records are incomplete"
     if failure is None:
         failure = account_failure(summary)
-    return finish_run(launch.out, summary, failure)
+    return launch.run_dir.finish(launch.config.run, summary, failure)

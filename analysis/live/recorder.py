@@ -18,14 +18,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from analysis.rundir import (
-    RECORDS,
-    GenerationsWriter,
-    SwarmFitness,
-    account_failure,
-    finish_run,
-    write_json_atomic,
-)
+from analysis.rundir import RECORDS, SUMMARY, GenerationsWriter, RunDirectory, SwarmFitness, account_failure
 from comms import auth, runfile, tasks
 from comms import protocol as P
 from comms.account import Account
@@ -316,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     p = runfile.node_parser("python -m analysis.live.recorder", "The recorder node.")
     p.add_argument("--out", type=Path, required=True, help="the run directory")
     p.add_argument("--write-summary", action="store_true",
-                   help="for a run without the launcher: write its summary.json (failure.json "
+                   help=f"for a run without the launcher: write its {SUMMARY} (failure.json "
                         f"if the records are incomplete) yourself, instead of {RECORDS}")
     args: argparse.Namespace = p.parse_args(argv)
     config, keys, session = runfile.join(p, args)
@@ -359,11 +352,12 @@ def main(argv: list[str] | None = None) -> int:
                 break
         summary = node.summary(time.perf_counter() - start)
         node.close()
+        run_dir = RunDirectory(args.out)
         if args.write_summary:
-            finish_run(args.out, summary, "the records are incomplete" if not node.complete
-                       else account_failure(summary))
+            run_dir.finish(run, summary, "the records are incomplete"
+                           if not node.complete else account_failure(summary))
         else:
-            write_json_atomic(args.out / RECORDS, summary)
+            run_dir.write_records(summary)
         token.undeclare()
         return 0 if node.complete else 1
     finally:
