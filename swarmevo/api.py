@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.rundir import FAILURE, GENERATIONS, POOLS, SUMMARY, read_json
+from analysis.rundir import RunDirectory
 from comms import generation as records
 from swarmevo.config import Config, ConfigError, config_from_dict, load_toml
 
@@ -326,9 +326,10 @@ def run(config: ConfigLike = None, out: str | os.PathLike | None = None, *,
     summary = run_config(resolved, directory, progress=progress,
                          zenoh_config=None if zenoh_config is None else Path(zenoh_config),
                          listen=listen)
-    recording = directory / "recording.rrd"
-    return RunResult(directory, resolved, summary, directory / "config.toml",
-                     directory / GENERATIONS, directory / POOLS, directory / SUMMARY,
+    run_dir = RunDirectory(directory)
+    recording = run_dir.recording_file
+    return RunResult(directory, resolved, summary, run_dir.config_file, run_dir.generations_file,
+                     run_dir.pools_file, run_dir.summary_file,
                      recording if recording.is_file() else None)
 
 
@@ -347,12 +348,12 @@ class RunData:
     @cached_property
     def generations(self) -> Table:
         """generations.csv: one row per finished generation per robot (comms/generation.py)."""
-        return _read_records(self.directory / GENERATIONS, GENERATION_TYPES)
+        return _read_records(RunDirectory(self.directory).generations_file, GENERATION_TYPES)
 
     @cached_property
     def pools(self) -> Table:
         """pools.csv: one row per entry of every local population at selection."""
-        return _read_records(self.directory / POOLS, POOL_TYPES)
+        return _read_records(RunDirectory(self.directory).pools_file, POOL_TYPES)
 
     @cached_property
     def swarm_fitness(self) -> np.ndarray:
@@ -379,14 +380,10 @@ def swarm_fitness_of(generations: Table, robots: int) -> np.ndarray:
 def load_run(directory: str | os.PathLike) -> RunData:
     """A run directory (finished, failed or still running) read back. FileNotFoundError if it
     has no config.toml; ConfigError if that file does not pass the validator."""
-    directory = Path(directory)
-    config_file = directory / "config.toml"
-    if not config_file.is_file():
-        raise FileNotFoundError(f"{directory}: not a run directory (no config.toml)")
-    config = config_from_dict(load_toml(config_file))
-    finished = (directory / SUMMARY).is_file()
-    failure = read_json(directory / FAILURE) or None
-    return RunData(directory, config, read_json(directory / SUMMARY), finished, failure)
+    run_dir = RunDirectory(directory)
+    config = run_dir.config()
+    return RunData(run_dir.path, config, run_dir.summary(), run_dir.finished,
+                   run_dir.failure() or None)
 
 
 # --- sweeps -----------------------------------------------------------------------------
@@ -436,8 +433,9 @@ class SweepData:
 
     @cached_property
     def generations(self) -> Table:
-        return _stack([(labels, _read_records(self.directory / labels["run"] / GENERATIONS,
-                                              GENERATION_TYPES)) for labels in self._labels])
+        return _stack([(labels, _read_records(RunDirectory(self.directory / labels["run"])
+                                              .generations_file, GENERATION_TYPES))
+                       for labels in self._labels])
 
     def run(self, path: str) -> RunData:
         """One of the runs (a path of `runs`), read back with load_run."""
@@ -472,7 +470,7 @@ def load_sweep(directory: str | os.PathLike, *, analyze: bool = False,
     keys = condition_keys(found)
     labels = tuple({**{k: r.value(k) for k in keys}, "selection": r.selection, "seed": r.seed,
                     "run": r.path} for r in found)
-    summaries = [read_json(r.directory / SUMMARY) for r in found]
+    summaries = [RunDirectory(r.directory).summary() for r in found]
     scalar = list(dict.fromkeys(k for s in summaries for k, v in s.items()
                                 if isinstance(v, bool | int | float | str) and k not in labels[0]))
     summary = Table({name: _values([lab[name] for lab in labels]) for name in labels[0]}

@@ -134,9 +134,11 @@ def cmd_run(argv: list[str]) -> int:
           f"generations complete, last F_s {last}")
     if len(fs) > 1:
         print(f"F_s per generation: {sparkline(fs)}  ({fs[0]:.6g} -> {fs[-1]:.6g})")
-    if (out / "recording.rrd").exists():
+    from analysis.rundir import RunDirectory
+
+    if RunDirectory(out).recording_file.exists():
         print(f"open the recording: swarmevo view {shlex.quote(str(out))}")
-    return 0 if summary.get("ok", True) else 1
+    return 0 if summary["ok"] else 1
 
 
 SPARKS = "▁▂▃▄▅▆▇█"

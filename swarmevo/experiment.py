@@ -47,7 +47,6 @@ import signal
 import sys
 import threading
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
@@ -58,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.rundir import RunDirectory
 from comms import tasks
 from comms.runconfig import NEUTRAL_KEYS, import_plugins
 from robot import selection
@@ -175,15 +175,18 @@ def axis_levels(key: str, raw_values: Sequence[str]) -> tuple[Any, ...]:
 
 def is_finished(path: Path) -> bool:
     """A run is finished when its summary.json exists (written last by the runner)."""
-    return (path / "summary.json").is_file()
+    return RunDirectory(path).finished
 
 
 def settings_mismatch(path: Path, settings: dict[str, dict[str, object]]) -> str | None:
-    """Why a finished run does not belong to this sweep (None if it does); mode is not compared."""
+    """Why a finished run does not belong to this sweep (None if it does); mode is not compared.
+    Its config is read through the validator: a key an older version did not write has its
+    default."""
+    run_dir = RunDirectory(path)
     try:
-        config = tomllib.loads((path / "config.toml").read_text())
-    except (OSError, tomllib.TOMLDecodeError) as error:
-        return f"{path}: finished, but its config.toml cannot be read ({error})"
+        config = run_dir.config().to_dict()
+    except (OSError, ConfigError) as error:
+        return f"{path}: finished, but its {run_dir.config_file.name} cannot be read ({error})"
     for section, values in settings.items():
         for key, wanted in values.items():
             if key in ("mode", "record"):
@@ -229,11 +232,10 @@ def results_key(config: dict[str, dict[str, object]]) -> str:
 def finished_runs(root: Path) -> dict[str, Path]:
     """The finished runs under root (any depth), by results_key; unreadable ones are left out."""
     found: dict[str, Path] = {}
-    for summary in sorted(Path(root).rglob("summary.json")):
+    for run_dir in RunDirectory.find(root):
         try:
-            config = tomllib.loads((summary.parent / "config.toml").read_text())
-            found.setdefault(results_key(config), summary.parent)
-        except (OSError, tomllib.TOMLDecodeError, ConfigError):
+            found.setdefault(results_key(run_dir.config().to_dict()), run_dir.path)
+        except (OSError, ConfigError):
             continue
     return found
 

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Protocol
 
 from analysis.offline.pictures import Difference, Tolerance, compare_files
+from analysis.rundir import RunDirectory
 
 ROOT = Path(__file__).resolve().parents[1]
 """The checkout this module is in (tests/browser_check.py is there; not in an installed wheel)."""
@@ -148,7 +149,7 @@ class Run:
         return " ".join(["swarmevo run --mode inline", *sets, "--out DIR"])
 
     def make(self, out: Path, workers: int) -> None:
-        if (out / "summary.json").is_file():
+        if RunDirectory(out).finished:
             return
         from swarmevo.config import resolve
         from swarmevo.runner import run

@@ -38,7 +38,7 @@ from typing import IO
 from analysis.live import rrd_writer
 from analysis.offline import rrd_reader
 from analysis.offline.check import RecordingState, recording_state
-from analysis.rundir import RECORDING
+from analysis.rundir import RECORDING, RunDirectory
 from swarmevo import viewer_page
 
 WEB_PORT, DATA_PORT, BIND = 9090, 9876, "127.0.0.1"
@@ -158,7 +158,7 @@ def listening(bind: str, port: int, timeout: float = 0.5) -> bool:
 def parse(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="swarmevo view",
                                 description="Open a run's recording in the rerun viewer.")
-    p.add_argument("run_dir", type=Path, help="run directory holding recording.rrd")
+    p.add_argument("run_dir", type=Path, help=f"run directory holding {RECORDING}")
     p.add_argument("--web", action="store_true", help="serve the web viewer instead of opening a window")
     p.add_argument("--port", type=int, default=WEB_PORT,
                    help=f"HTTP port of the web viewer page ({WEB_PORT})")
@@ -174,7 +174,7 @@ def _check(args: argparse.Namespace) -> str | None:
     """What is wrong with the arguments (one line), or None."""
     if not args.run_dir.is_dir():
         return f"no run directory {args.run_dir}"
-    if not (args.run_dir / RECORDING).is_file():
+    if not RunDirectory(args.run_dir).recording_file.is_file():
         return f"{args.run_dir} has no {RECORDING} (was the run made with --no-record?)"
     ports = [("--data-port", args.data_port)] + ([("--port", args.port)] if args.web else [])
     for flag, port in ports:
@@ -201,7 +201,7 @@ def main(argv: list[str]) -> int:
     if problem:
         print(f"swarmevo view: {problem}", file=sys.stderr)
         return 2
-    rerun, recording = find_rerun(), args.run_dir / RECORDING
+    rerun, recording = find_rerun(), RunDirectory(args.run_dir).recording_file
     state = recording_state(recording, rerun)
     if not state.readable:
         print(f"swarmevo view: {recording} {state.damage}", file=sys.stderr)

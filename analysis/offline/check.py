@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import subprocess
 import tempfile
-import tomllib
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from rerun.chunk import RrdReader
 from analysis import rundir
 from analysis.live.rrd_writer import TICK
 from comms import generation
-from comms.runconfig import RunConfig
+from comms.runconfig import ConfigError, RunConfig
 
 LIVES = "incarnation"
 """The last column of generations.csv in a run that restarts robots (rundir.GenerationsWriter)."""
@@ -65,14 +64,12 @@ def check_run(run_dir: Path, rerun: Path | None) -> list[Finding]:
     """Findings on generations.csv, pools.csv, summary.json and recording.rrd, in that order. ``rerun``:
     the rerun executable (``swarmevo.view.find_rerun``), to tell how much of a truncated recording is
     intact."""
-    run_dir = Path(run_dir)
-    run = _config(run_dir).get("run")
-    run = run if isinstance(run, dict) else {}
-    robots = run.get("robots") if isinstance(run.get("robots"), int) else None
-    gens, pairs = generations_finding(run_dir / rundir.GENERATIONS, robots)
-    return [gens, pools_finding(run_dir / rundir.POOLS, pairs),
-            summary_finding(run_dir, None if pairs is None else len(pairs)),
-            recording_finding(run_dir / rundir.RECORDING, rerun, run.get("record", RunConfig.record) is True)]
+    directory = rundir.RunDirectory(run_dir)
+    run = _run_config(directory)
+    gens, pairs = generations_finding(directory.generations_file, None if run is None else run.robots)
+    return [gens, pools_finding(directory.pools_file, pairs),
+            summary_finding(directory.path, None if pairs is None else len(pairs)),
+            recording_finding(directory.recording_file, rerun, (run or RunConfig()).record)]
 
 
 def generations_finding(path: Path, robots: int | None) -> tuple[Finding, list[tuple[int, int]] | None]:
@@ -114,12 +111,14 @@ def pools_finding(path: Path, pairs: list[tuple[int, int]] | None) -> Finding:
 
 
 def summary_finding(run_dir: Path, rows: int | None) -> Finding:
-    """summary.json: present (failure.json instead means the run failed), ``ok`` (an inline run's has
-    none: ok), and its generation_rows equal to ``rows``, generations.csv's (None: not compared)."""
-    path, failure = run_dir / rundir.SUMMARY, run_dir / rundir.FAILURE
+    """summary.json: present (failure.json instead means the run failed), ``ok`` (an inline run of an
+    older version has none: ok), and its generation_rows equal to ``rows``, generations.csv's (None: not
+    compared)."""
+    directory = rundir.RunDirectory(run_dir)
+    path, failure = directory.summary_file, directory.failure_file
     if not path.is_file():
         if failure.is_file():
-            why = rundir.read_json(failure).get("failure", "no reason given")
+            why = directory.failure().get("failure", "no reason given")
             return Finding(path.name, f"missing: the run failed ({failure.name}: {why})")
         return Finding(path.name, "missing: the run did not finish (or is still running)")
     try:
@@ -220,12 +219,13 @@ def _ends(last_tick: int | None) -> str:
         f"; its intact part ends at tick {last_tick}"
 
 
-def _config(run_dir: Path) -> dict:
-    """The run's config.toml, {} if it has none or it does not parse."""
+def _run_config(run_dir: rundir.RunDirectory) -> RunConfig | None:
+    """The run's [run] section, read through the validator; None if it has no config.toml or that does
+    not pass (the records are then checked without it)."""
     try:
-        return tomllib.loads((run_dir / rundir.CONFIG).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return {}
+        return run_dir.config().run
+    except (OSError, UnicodeDecodeError, ConfigError):
+        return None
 
 
 def _csv(path: Path, headers: Sequence[tuple[str, ...]],

@@ -14,7 +14,6 @@ import argparse
 import csv
 import json
 import sys
-import tomllib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from analysis.offline.stats import (
     compare_levels,
     compare_selections,
 )
+from analysis.rundir import RunDirectory
 from comms import tasks
 from comms.runconfig import NEUTRAL_KEYS
 from robot import selection
@@ -80,7 +80,7 @@ class Run:
 
 def find_runs(root: Path) -> list[Path]:
     """Every run directory under root (any depth): those holding summary.json."""
-    return sorted(p.parent for p in root.rglob("summary.json"))
+    return [run_dir.path for run_dir in RunDirectory.find(root)]
 
 
 def _flatten(nested: dict, prefix: str = "") -> dict[str, object]:
@@ -94,12 +94,11 @@ def _flatten(nested: dict, prefix: str = "") -> dict[str, object]:
 
 
 def load_run(path: Path, root: Path) -> Run:
-    """Read one run directory; raises (OSError, ValueError, KeyError) if it is unreadable."""
-    config = tomllib.loads((path / "config.toml").read_text())
-    summary = json.loads((path / "summary.json").read_text())
-    settings = _flatten(config)
-    settings.setdefault("comms.loss", 0.0)
-    settings["comms.loss"] = float(settings["comms.loss"])
+    """Read one run directory, its config through the validator (a key an older version did not
+    write has its default); raises (OSError, ValueError, KeyError) if it is unreadable."""
+    run_dir = RunDirectory(path)
+    settings = _flatten(run_dir.config().to_dict())
+    summary = json.loads(run_dir.summary_file.read_text())
     return Run(path=path.relative_to(root).as_posix() or ".", directory=path,
                selection=str(settings["run.selection"]), seed=int(settings["run.seed"]),
                settings=settings,
@@ -477,7 +476,8 @@ def _pressures(c: Condition, selections: list[str]) -> dict[str, pressure.Pressu
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # a run whose generations.csv has no rows
         for run in c.runs:
-            table = pressure.read_selections(run.directory / "generations.csv", c.horizon)
+            table = pressure.read_selections(RunDirectory(run.directory).generations_file,
+                                             c.horizon)
             if table is not None:
                 by_method.setdefault(run.selection, []).append(table)
     return {s: pressure.Pressure.of(by_method[s]) for s in selections if s in by_method}
