@@ -42,6 +42,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from analysis.rundir import RunDirectory
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -92,7 +94,7 @@ def run_once(tree: Path, argv: list[str], out: Path, cpu: str | None) -> dict:
     proc.stderr.close()
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(words)} exited {proc.returncode}:\n{err[-2000:]}")
-    summary = out / "summary.json"
+    summary = RunDirectory(out).summary_file
     loop = json.loads(summary.read_text()).get("wall_s") if summary.is_file() else None
     first = out / "first_tick.json"
     first_tick = json.loads(first.read_text())["first_tick_end_s"] if first.is_file() else None

@@ -22,6 +22,7 @@ import numpy as np
 
 from analysis.offline import lineage
 from analysis.offline.report import analyze
+from analysis.rundir import RunDirectory
 from comms.generation import COLUMNS, DESCRIPTORS, POOL_COLUMNS, TYPES
 
 TASKS = ("navigation", "foraging")
@@ -37,10 +38,11 @@ def write_synthetic_run(path: Path, task: str, selection: str, loss: float, seed
     """A run directory as the runner leaves it (config.toml, summary.json, generations.csv of
     50 robots, pools.csv), with a made-up F_s and made-up selections."""
     path.mkdir(parents=True)
+    run_dir = RunDirectory(path)
     pressure = {"best": 1.0, "rank": 0.8, "tournament": 0.6, "random": 0.1}[selection]
     g = np.arange(generations - int(rng.integers(0, 3)))
     fitness = 1000 * pressure * (1 - loss / 2) * (1 - np.exp(-g / 40)) + rng.normal(0, 40, g.size)
-    (path / "config.toml").write_text(
+    run_dir.config_file.write_text(
         f'[run]\nmode = "inline"\ntask = "{task}"\nselection = "{selection}"\n'
         f"robots = 50\nsteps = 500000\nseed = {seed}\n\n[robot]\nsigma = 0.5\n\n"
         f"[comms]\nrange = 80.0\nloss = {loss}\nlatency = 0\n")
@@ -51,12 +53,12 @@ def write_synthetic_run(path: Path, task: str, selection: str, loss: float, seed
         rows = np.column_stack([robots, gens, gens * 2000, gens * 2000 + 1999,
                                 rng.integers(0, 30, robots.size), robots, heard,
                                 rng.integers(1, heard + 1)])
-        np.savetxt(path / "generations.csv", rows, fmt="%d", delimiter=",",
+        np.savetxt(run_dir.generations_file, rows, fmt="%d", delimiter=",",
                    header=",".join(OLD_COLUMNS), comments="")
     else:
         _write_lineage(path, robots, gens, rng)
 
-    (path / "summary.json").write_text(json.dumps({
+    run_dir.summary_file.write_text(json.dumps({
         "mode": "inline", "ticks": 500000, "wall_s": 30.0, "ticks_per_s": 16000.0,
         "swarm_fitness": np.maximum(fitness, 0).tolist(),
         "broadcasts": 0, "deliveries": 0, "lost": 0}))
@@ -85,10 +87,11 @@ def _write_lineage(path: Path, robots: np.ndarray, gens: np.ndarray,
               "end_tick": gens * 2000 + 1999, "fitness": fitness, "parent": chosen[:, 2],
               "parent_generation": chosen[:, 3], "heard": heard + 1,
               "chosen_rank": np.ones(robots.size), **dict(zip(DESCRIPTORS, descriptors.T, strict=True))}
-    np.savetxt(path / "generations.csv", np.column_stack([values[c] for c in COLUMNS]),
+    run_dir = RunDirectory(path)
+    np.savetxt(run_dir.generations_file, np.column_stack([values[c] for c in COLUMNS]),
                delimiter=",", header=",".join(COLUMNS), comments="",
                fmt=["%.17g" if TYPES[c] is float else "%d" for c in COLUMNS])
-    np.savetxt(path / "pools.csv", np.column_stack([entries, rng.normal(10, 3, len(entries))]),
+    np.savetxt(run_dir.pools_file, np.column_stack([entries, rng.normal(10, 3, len(entries))]),
                delimiter=",", header=",".join(POOL_COLUMNS), comments="",
                fmt=["%d"] * 4 + ["%.17g"])
 

@@ -13,6 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from analysis.rundir import RunDirectory
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 
@@ -37,7 +38,7 @@ def main() -> None:
                 cpu[record] = min(cpu[record], time.process_time() - start)
                 wall[record] = min(wall[record], s["wall_s"])
                 if record:
-                    size = (out / "recording.rrd").stat().st_size
+                    size = RunDirectory(out).recording_file.stat().st_size
     off, on = wall[False], wall[True]
     print(f"steps {a.steps}, every {a.every}: without {off:.3f} s ({a.steps / off:,.0f} steps/s), "
           f"with {on:.3f} s ({a.steps / on:,.0f} steps/s): overhead {100 * (on / off - 1):.1f} %")

@@ -14,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+from analysis.rundir import RunDirectory
 from comms import protocol as P
 from comms.session import open_session
 
@@ -59,7 +60,7 @@ def main() -> None:
             [sys.executable, "-m", "swarmevo", "run", "--out", str(out), "--quiet", "--no-record",
              "--robots", str(a.robots), "--robots-per-process", str(a.per_process),
              "--steps", str(2**32 - 2)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        commands = out / "logs" / "commands.txt"
+        commands = RunDirectory(out).commands_file
         while not commands.exists() or commands.read_text().count("\n") < 2:
             time.sleep(0.2)
         first = commands.read_text().split()
