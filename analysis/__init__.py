@@ -1,7 +1,7 @@
 """Records of a run, live and offline.
 
-- `analysis.rundir`: the files of a run directory (generations.csv, summary.json, F_s), written
-  during a run and read after it.
+- `analysis.rundir`: the run directory's one owner (RunDirectory: every file name, the config read
+  through the validator, the summary schema and finish()), its records and F_s.
 - `analysis.live`: what runs during a run: the recorder node (`python -m analysis.live.recorder`,
   distributed mode) and the rerun recording writer (`recording.rrd`, both modes).
 - `analysis.offline`: what runs after: measures, statistics, figures, the report

@@ -12,8 +12,9 @@ summary.json has one schema, in both modes: every key of COMMON_KEYS (the same m
 modes; `ok` always there), then INLINE_KEYS in an inline run, DISTRIBUTED_KEYS (the recorder's
 account, docs/protocol.md §8.2) in a distributed one, and LAUNCHER_KEYS when the launcher ran it
 (a recorder started by hand with --write-summary has none of them). failure.json has the same
-keys as far as the failed run got them (null where it has no value), `ok` false and `failure`.
-A summary.json made by an older version may lack keys; an inline one has no `ok` (it was ok).
+keys as far as the failed run got them (null where it has no value), `ok` false, and FAILURE_KEYS.
+A summary.json made by an older version may lack keys: an inline one has no `ok` (it was ok), a
+distributed one no task, selection, robots or seed.
 """
 
 import json
