@@ -5,7 +5,6 @@ from pathlib import Path
 from typing import Any
 
 from analysis.rundir import GenerationsWriter, RunDirectory, SwarmFitness
-from comms.tasks import N_RAYS
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation
@@ -16,11 +15,8 @@ PROGRESS_EVERY = 1024
 def observe_world(rec, sim: Simulation, tick: int) -> None:
     """The world at `tick` (before it is stepped), as the distributed recorder sees it."""
     w = sim.world
-    rays = w.sensors if rec.record_rays else None
     rec.world_state(tick, w.positions, w.angles, sim.robots.listening,
-                    w.food if w.foraging else None,
-                    None if rays is None else rays[:, :N_RAYS],
-                    None if rays is None or not w.foraging else rays[:, N_RAYS:])
+                    w.food if w.foraging else None, w.sensors if rec.record_rays else None)
 
 
 def observe_deliveries(rec, sim: Simulation, tick: int) -> None:
