@@ -24,11 +24,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from comms import generation
-from comms.generation import GenerationRecord
-from comms.runconfig import RunConfig, load_toml
-from comms.runfile import Config, config_from_dict
+from swarmevo.shared import generation
+from swarmevo.shared.config import Config, config_from_dict
+from swarmevo.shared.generation import GenerationRecord
+from swarmevo.shared.runconfig import RunConfig, load_toml
 
 SUMMARY = "summary.json"
 FAILURE = "failure.json"

@@ -42,7 +42,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from analysis.rundir import RunDirectory
+from swarmevo.analysis.rundir import RunDirectory
 
 REPO = Path(__file__).resolve().parent.parent
 

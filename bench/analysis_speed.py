@@ -19,11 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from analysis.offline import lineage
-from analysis.offline.report import analyze
-from analysis.rundir import RunDirectory
-from comms.generation import COLUMNS, DESCRIPTORS, POOL_COLUMNS, TYPES
+from swarmevo.analysis.offline import lineage
+from swarmevo.analysis.offline.report import analyze
+from swarmevo.analysis.rundir import RunDirectory
+from swarmevo.shared.generation import COLUMNS, DESCRIPTORS, POOL_COLUMNS, TYPES
 
 TASKS = ("navigation", "foraging")
 SELECTIONS = ("best", "rank", "tournament", "random")

@@ -18,8 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from comms.session import direct_callback, free_port, open_session, publisher  # noqa: E402
-from robot.config import SMALL_PROCESS  # noqa: E402
+from swarmevo.comms.session import direct_callback, free_port, open_session, publisher  # noqa: E402
+from swarmevo.robot.config import SMALL_PROCESS  # noqa: E402
 
 SENSE_BYTES, ACT_BYTES, BROADCAST_BYTES = 168, 32, 328
 

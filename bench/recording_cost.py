@@ -19,8 +19,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from analysis.live.rrd_writer import DEFAULT_EVERY, Recording
+from swarmevo.analysis.live.rrd_writer import DEFAULT_EVERY, Recording
 
 ARENA = 1000.0
 RADIUS = 5.0

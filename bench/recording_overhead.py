@@ -13,7 +13,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from analysis.rundir import RunDirectory
+from swarmevo.analysis.rundir import RunDirectory
+
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 

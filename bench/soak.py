@@ -14,9 +14,9 @@ import threading
 import time
 from pathlib import Path
 
-from analysis.rundir import RunDirectory
-from comms import protocol as P
-from comms.session import open_session
+from swarmevo.analysis.rundir import RunDirectory
+from swarmevo.comms.session import open_session
+from swarmevo.shared import protocol as P
 
 
 def processes(tag: str) -> dict[int, str]:

@@ -21,8 +21,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from swarmevo.comms.session import free_port  # noqa: E402
+
 import swarmevo  # noqa: E402
-from comms.session import free_port  # noqa: E402
 from swarmevo import view  # noqa: E402
 
 SMALL_RUN = {"run.robots": 20, "run.steps": 3000, "run.seed": 3}

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from comms.protocol import KeyExprs
+from swarmevo.shared.protocol import KeyExprs
 
 ROLES = ("world", "broker", "recorder", "launcher")
 """The usernames of the nodes that are not robot processes."""

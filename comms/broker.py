@@ -18,9 +18,8 @@ rate is `loss` from the first attempt on. The link states take 9 * n_robots² by
 from typing import NamedTuple
 
 import numpy as np
-
-from comms.config import CommsConfig
-from comms.jit import kernel
+from swarmevo.comms.config import CommsConfig
+from swarmevo.shared.jit import kernel
 
 
 class Deliveries(NamedTuple):

@@ -1,4 +1,5 @@
-"""The broker node (`python -m comms.broker_node`): robot/*/broadcast + world/state in, robot/<id>/inbox out.
+"""The broker node (`python -m swarmevo.comms.broker_node`): robot/*/broadcast + world/state in,
+robot/<id>/inbox out.
 
 Lockstep: tick t is routed once STATE(t) (poses at t) and STATE(t + 1) (flags of t: who
 broadcast, who listened) are in, together with every broadcast those flags announce; then every
@@ -13,14 +14,14 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from comms import auth, random_streams, runfile, tasks
-from comms import protocol as P
-from comms.account import Account
-from comms.broker import Broker
-from comms.config import CommsConfig
-from comms.runconfig import RunConfig
-from comms.session import Inflow, Mailbox, is_put, publisher, router_lost
+from swarmevo.comms import auth, runfile
+from swarmevo.comms.account import Account
+from swarmevo.comms.broker import Broker
+from swarmevo.comms.config import CommsConfig
+from swarmevo.comms.session import Inflow, Mailbox, is_put, publisher, router_lost
+from swarmevo.shared import protocol as P
+from swarmevo.shared import random_streams, tasks
+from swarmevo.shared.runconfig import RunConfig
 
 
 class BrokerNode:
@@ -276,7 +277,7 @@ class BrokerNode:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = runfile.node_parser("python -m comms.broker_node", "The comms broker node.")
+    parser = runfile.node_parser("python -m swarmevo.comms.broker_node", "The comms broker node.")
     args = parser.parse_args(argv)
     config, keys, session = runfile.join(parser, args)
     try:

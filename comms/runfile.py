@@ -1,9 +1,8 @@
-"""What every node needs from the command line and the run's config.toml: Config, the run file's
-sections composed and validated (the one validator, of the CLI and of every node; swarmevo.config
-re-exports it, so no node imports the front door), and node start-up (node_parser, join)."""
+"""What every node needs from the command line and the run's config.toml: the run file read
+through the one validator (shared/config.py config_from_dict), and node start-up (node_parser,
+join)."""
 
 import argparse
-import dataclasses
 import json
 import re
 import signal
@@ -11,56 +10,16 @@ import socket
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
-from comms.config import CommsConfig
-from comms.runconfig import SECTION_NAMES, ConfigError, RunConfig, load_toml, sections_from_dict, to_toml
-from robot import selection
-from robot.config import RobotConfig
-from world.config import WorldConfig
+from swarmevo.shared.config import config_from_dict
+from swarmevo.shared.runconfig import SECTION_NAMES, ConfigError, RunConfig, load_toml
 
 REFUSED_RETRY_S = 2.0
 """How long a client retries a router that is up but refuses the session: a restarted node
 takes its credential's session id (comms/access.session_id), which the router refuses until it
 has seen the previous session's connection close (measured: up to 25 ms after a SIGKILL)."""
-
-
-SECTIONS: dict[str, type] = dict(zip(SECTION_NAMES, (RunConfig, WorldConfig, RobotConfig,
-                                                      CommsConfig), strict=True))
-"""Each section of a run file and its dataclass, in the order they are written."""
-
-
-@dataclass(frozen=True)
-class Config:
-    """The fully resolved configuration of one run (swarmevo.Config, docs/api.md)."""
-
-    run: RunConfig = RunConfig()
-    world: WorldConfig = WorldConfig()
-    robot: RobotConfig = RobotConfig()
-    comms: CommsConfig = CommsConfig()
-
-    def to_dict(self) -> dict[str, dict[str, Any]]:
-        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
-
-    def to_toml(self) -> str:
-        """TOML text that config_from_dict(tomllib.loads(...)) turns back into this config."""
-        return to_toml((name, getattr(self, name)) for name in SECTIONS)
-
-    def replace(self, section: str, **values: Any) -> "Config":
-        """A copy with values of one section changed (validated)."""
-        d = self.to_dict()
-        d[section].update(values)
-        return config_from_dict(d)
-
-
-def config_from_dict(nested: dict[str, Any]) -> Config:
-    """Validated Config from a TOML-shaped dict; missing keys take the study's defaults. The
-    selection method is checked against robot.selection's registry (after run.plugins)."""
-    config = Config(**sections_from_dict(nested, SECTIONS))
-    selection.method(config.run.selection)
-    return config
 
 
 class NodeParser(argparse.ArgumentParser):
@@ -110,11 +69,10 @@ def join(parser: argparse.ArgumentParser, args: argparse.Namespace, listen: list
     on) exits 1, each with one line naming it. Returns (config sections, protocol.KeyExprs,
     zenoh session); close the session in `finally`."""
     import zenoh
-
-    from comms import auth
-    from comms.protocol import KeyExprs
-    from comms.session import config as zenoh_config
-    from comms.session import open_session
+    from swarmevo.comms import auth
+    from swarmevo.comms.session import config as zenoh_config
+    from swarmevo.comms.session import open_session
+    from swarmevo.shared.protocol import KeyExprs
 
     def fail(code: int, message: str) -> NoReturn:
         parser.exit(code, f"{parser.prog}: {message}\n")
@@ -232,7 +190,7 @@ def _not_joined(endpoints: list[str], credentials: Path | None) -> str:
 def _security(path: Path | None, keys: Any, run: RunConfig, router: bool) -> dict[str, Any]:
     """open_session's security arguments for a credential file (comms/access.py): a client logs
     in with its one line; the router lets in every line's user, each with its role's access."""
-    from comms import access
+    from swarmevo.comms import access
 
     if path is None:
         return {}

@@ -17,9 +17,8 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
-from comms import auth
-from comms.access import Credential, session_id
+from swarmevo.comms import auth
+from swarmevo.comms.access import Credential, session_id
 
 BLOCK = zenoh.CongestionControl.BLOCK
 

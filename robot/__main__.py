@@ -1,7 +1,7 @@
-"""python -m robot: the robot node (robot/node.py)."""
+"""python -m swarmevo.robot: the robot node (robot/node.py)."""
 
 import sys
 
-from robot.node import main
+from swarmevo.robot.node import main
 
 sys.exit(main())

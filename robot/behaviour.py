@@ -2,7 +2,7 @@
 
 `observe` is a robot kernel like the rewards (plain Python over sequences, run as it is on lists
 or compiled by numba on arrays, with the same float operations in the same order); `describe`
-turns a robot's sums into the record's descriptor fields (comms/generation.py defines them).
+turns a robot's sums into the record's descriptor fields (shared/generation.py defines them).
 A robot's sums are one row of SLOTS floats, zeroed when its generation starts.
 """
 

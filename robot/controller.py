@@ -5,7 +5,7 @@ to two tanh outputs (v_t, v_r) in [-1, 1]. The genome is the weight matrix W (2,
 row-major order: genes [0, n_in) weight the inputs of v_t, genes [n_in, 2 n_in) those of v_r;
 within a row the order is sensors (obstacle rays 0..7, then food rays 0..7 when foraging),
 bias, previous v_t, previous v_r. Navigation: n_in = 11, 22 genes; foraging: n_in = 19, 38
-(comms.tasks.genome_size).
+(shared.tasks.genome_size).
 """
 
 import math
@@ -14,7 +14,7 @@ import math
 def act(genomes, readings, previous_t, previous_r, actions, evaluating, n_sensors: int) -> None:
     """Controller outputs into `actions` (k rows of 2) for evaluating robots, (0, 0) for the others.
 
-    `readings` rows start with the robot's n_sensors activations (comms/tasks.py); previous_t and
+    `readings` rows start with the robot's n_sensors activations (shared/tasks.py); previous_t and
     previous_r hold each robot's last outputs and are updated for evaluating robots. Plain Python
     over sequences: run as it is on lists, or compiled (robot/jit.py) on arrays. Each output's
     sum is taken in the order written (sensors, bias, previous v_t, previous v_r) in both, so

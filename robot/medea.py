@@ -9,7 +9,7 @@ one entry per (sender, sender's generation); hearing a genome again updates its 
 
 Every robot draws from its own generator only (T_e, selection, mutation, initial genome),
 and the kernels loop per robot, so batching changes nothing. The per-tick rules are kernels
-written once in plain Python over sequences (the task's reward in comms/tasks.py,
+written once in plain Python over sequences (the task's reward in shared/tasks.py,
 controller.act, behaviour.observe, and `advance` and `hear` below); a batch runs them either as
 they are on Python lists (compiled=False: small robot processes, numba never imported) or compiled by numba on
 arrays (compiled=True), with the same float operations in the same order: the same bits.
@@ -19,14 +19,13 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-
-from comms import tasks
-from comms.generation import GenerationRecord, PoolEntry
-from robot import behaviour, controller
-from robot.config import RobotConfig
-from robot.mutation import mutate
-from robot.selection import selection
-from world.config import WorldConfig
+from swarmevo.robot import behaviour, controller
+from swarmevo.robot.config import RobotConfig
+from swarmevo.robot.mutation import mutate
+from swarmevo.shared import tasks
+from swarmevo.shared.generation import GenerationRecord, PoolEntry
+from swarmevo.shared.selection import selection
+from swarmevo.world.config import WorldConfig
 
 
 def advance(remaining, evaluating, credited, due) -> tuple:
@@ -139,7 +138,7 @@ class RobotBatch:
         kernels = (self.task.reward, controller.act, advance, hear, behaviour.observe,
                    phase_masks)
         if compiled:
-            from robot.jit import compiled as compile_kernel
+            from swarmevo.robot.jit import compiled as compile_kernel
 
             kernels = tuple(compile_kernel(f) for f in kernels)
         (self._reward, self._act, self._advance, self._hear, self._observe,
@@ -203,7 +202,7 @@ class RobotBatch:
         return rng.uniform(-c.init_range, c.init_range, self.n_genes), self._evaluation_length(rng)
 
     def crash(self, i: int) -> None:
-        """Robot i (batch index) goes down before it acts this tick (comms/faults.py): still,
+        """Robot i (batch index) goes down before it acts this tick (shared/faults.py): still,
         silent, deaf; its generation is never finished and its phase never ends."""
         self.alive[i] = False
         self.evaluating[i] = False
@@ -260,7 +259,7 @@ class RobotBatch:
 
     def step_rows(self, tick: int, readings: Sequence[Sequence[float]],
                   collected: Sequence[int]) -> list[GenerationRecord]:
-        """One tick for the batch, each robot's readings one row (comms/tasks.py: its sensors,
+        """One tick for the batch, each robot's readings one row (shared/tasks.py: its sensors,
         then its odometry). Commands land in `actions`, the broadcasting set is `evaluating`
         (with `generation`, `fitness`, `genomes`). Returns the generations finished."""
         if self.compiled:

@@ -14,15 +14,15 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from comms import auth, faults, random_streams, runfile
-from comms import protocol as P
-from comms.account import Account
-from comms.runconfig import RunConfig
-from comms.session import Mailbox, is_put, publisher, router_lost
-from robot.config import SMALL_PROCESS, RobotConfig
-from robot.medea import RobotBatch
-from world.config import WorldConfig
+from swarmevo.comms import auth, runfile
+from swarmevo.comms.account import Account
+from swarmevo.comms.session import Mailbox, is_put, publisher, router_lost
+from swarmevo.robot.config import SMALL_PROCESS, RobotConfig
+from swarmevo.robot.medea import RobotBatch
+from swarmevo.shared import faults, random_streams
+from swarmevo.shared import protocol as P
+from swarmevo.shared.runconfig import RunConfig
+from swarmevo.world.config import WorldConfig
 
 NEED_INBOX = P.ACT_RECEIVED | P.LISTENING | P.BROKER_UP
 _NO_INBOX: dict = {}
@@ -54,7 +54,7 @@ class RobotNode:
                                 compiled=len(ids) > SMALL_PROCESS, world=world)
         self.incarnation = incarnation
         self.crash_at = None
-        """The tick this process crashes at, before acting (comms/faults.py; one robot a
+        """The tick this process crashes at, before acting (shared/faults.py; one robot a
         process)."""
         if run.crash_rate > 0:
             if len(ids) != 1:
@@ -194,7 +194,7 @@ class RobotNode:
 
     def _step(self, t: int, senses: list[P.Sense]) -> None:
         if self.crash_at is not None and t >= self.crash_at:
-            os.kill(os.getpid(), signal.SIGKILL)  # the scheduled crash (comms/faults.py)
+            os.kill(os.getpid(), signal.SIGKILL)  # the scheduled crash (shared/faults.py)
         b = self.batch
         finished = b.step_rows(t, [m.readings for m in senses], [m.collected for m in senses])
         self.last_tick = t
@@ -249,7 +249,7 @@ class RobotNode:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = runfile.node_parser("python -m robot", "Robot node: hosts one or more robots.")
+    p = runfile.node_parser("python -m swarmevo.robot", "Robot node: hosts one or more robots.")
     p.add_argument("--ids", default="0", help="robot ids to host, e.g. 0-9 (default 0)")
     p.add_argument("--incarnation", type=int, default=0,
                    help="0 for the run's first robots; k > 0 for the k-th restart (a fresh genome)")

@@ -5,9 +5,17 @@ swarmevo.load_sweep, with make_config, Table, Config and ConfigError. Each is im
 use, so `import swarmevo` stays cheap (no numba, pymunk, zenoh, rerun or matplotlib).
 """
 
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+COMPONENT_FOLDERS = ("world", "robot", "comms", "shared", "analysis")
+"""The packages swarmevo.world, ...: installed they are inside this package (pyproject.toml maps
+the repository's top-level folders there); in a checkout they are those folders, found here."""
+_checkout = Path(__file__).resolve().parent.parent
+if not (Path(__file__).parent / "world").is_dir() and (_checkout / "world" / "__init__.py").is_file():
+    __path__.append(str(_checkout))
 
 _API = {"run": "swarmevo.api", "load_run": "swarmevo.api", "load_sweep": "swarmevo.api",
         "make_config": "swarmevo.api", "Table": "swarmevo.api", "RunResult": "swarmevo.api",

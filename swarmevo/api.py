@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from analysis.rundir import RunDirectory
-from comms import generation as records
+from swarmevo.analysis.rundir import RunDirectory
 from swarmevo.config import Config, ConfigError, config_from_dict, load_toml
+from swarmevo.shared import generation as records
 
 __all__ = ["RunData", "RunResult", "SweepData", "Table", "load_run", "load_sweep", "make_config",
            "run"]
@@ -347,7 +347,7 @@ class RunData:
 
     @cached_property
     def generations(self) -> Table:
-        """generations.csv: one row per finished generation per robot (comms/generation.py)."""
+        """generations.csv: one row per finished generation per robot (shared/generation.py)."""
         return _read_records(RunDirectory(self.directory).generations_file, GENERATION_TYPES)
 
     @cached_property
@@ -367,7 +367,7 @@ class RunData:
 def swarm_fitness_of(generations: Table, robots: int) -> np.ndarray:
     """F_s per generation completed by every robot, from generations.csv's rows in file order
     (analysis.rundir.SwarmFitness; a run that restarts robots continues a robot's series)."""
-    from analysis.rundir import SwarmFitness
+    from swarmevo.analysis.rundir import SwarmFitness
 
     fs = SwarmFitness(robots)
     lives = "incarnation" in generations
@@ -453,7 +453,7 @@ def load_sweep(directory: str | os.PathLike, *, analyze: bool = False,
     as `swarmevo analyze directory --out report_dir [--horizon horizon]` does. Raises
     FileNotFoundError when `directory` holds no usable run.
     """
-    from analysis.offline.report import condition_keys, load_runs
+    from swarmevo.analysis.offline.report import condition_keys, load_runs
 
     directory = Path(directory)
     if not directory.is_dir():
@@ -464,7 +464,7 @@ def load_sweep(directory: str | os.PathLike, *, analyze: bool = False,
         raise FileNotFoundError(f"no finished run with a complete generation under {directory}{why}")
     report_dir = Path(report_dir) if report_dir is not None else directory / "report"
     if analyze:
-        from analysis.offline.report import analyze as write_report
+        from swarmevo.analysis.offline.report import analyze as write_report
 
         write_report(directory, report_dir, horizon)
     keys = condition_keys(found)

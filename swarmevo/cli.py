@@ -6,9 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from comms import tasks
-from robot import selection
 from swarmevo.config import BROKER_HOSTS, CLOCKS, MODES, Config, ConfigError, RunConfig, resolve
+from swarmevo.shared import selection, tasks
 
 USAGE = """usage: swarmevo {run,experiment,analyze,view,check,images} ...
 
@@ -134,7 +133,7 @@ def cmd_run(argv: list[str]) -> int:
           f"generations complete, last F_s {last}")
     if len(fs) > 1:
         print(f"F_s per generation: {sparkline(fs)}  ({fs[0]:.6g} -> {fs[-1]:.6g})")
-    from analysis.rundir import RunDirectory
+    from swarmevo.analysis.rundir import RunDirectory
 
     if RunDirectory(out).recording_file.exists():
         print(f"open the recording: swarmevo view {shlex.quote(str(out))}")
@@ -172,7 +171,7 @@ def cmd_check(argv: list[str]) -> int:
     if not args.run_dir.is_dir():
         print(f"swarmevo check: no run directory {args.run_dir}", file=sys.stderr)
         return 2
-    from analysis.offline.check import check_run, complete
+    from swarmevo.analysis.offline.check import check_run, complete
     from swarmevo.view import find_rerun
 
     findings = check_run(args.run_dir, find_rerun())
@@ -203,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return experiment(rest)
     if command == "analyze":
-        from analysis.offline.report import main as analyze
+        from swarmevo.analysis.offline.report import main as analyze
 
         return analyze(rest)
     if command == "view":

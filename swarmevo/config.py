@@ -3,7 +3,7 @@ and flags.
 
 Every value is validated against its field's type and range before anything starts; a bad value
 raises ConfigError naming the key (section.key) and what is allowed. RunConfig and the rules live
-in comms/runconfig.py, Config and its validator (config_from_dict) in comms/runfile.py, where
+in shared/runconfig.py, Config and its validator (config_from_dict) in comms/runfile.py, where
 every node reads the run file through them too; this module adds what the CLI reads besides
 (--set assignments, flag overrides).
 """
@@ -12,7 +12,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from comms.runconfig import (
+from swarmevo.shared.config import SECTIONS, Config, config_from_dict
+from swarmevo.shared.runconfig import (
     BROKER_HOSTS,
     CLOCKS,
     MODES,
@@ -22,7 +23,6 @@ from comms.runconfig import (
     load_toml,
     toml_value,
 )
-from comms.runfile import SECTIONS, Config, config_from_dict
 
 __all__ = ["BROKER_HOSTS", "CLOCKS", "MODES", "ROUTER_HOSTS", "SECTIONS", "Config", "ConfigError",
            "RunConfig", "config_from_dict", "load_toml", "parse_assignment", "resolve", "toml_value"]

@@ -57,12 +57,11 @@ from typing import Any
 
 import numpy as np
 
-from analysis.rundir import RunDirectory
-from comms import tasks
-from comms.runconfig import NEUTRAL_KEYS, import_plugins
-from robot import selection
+from swarmevo.analysis.rundir import RunDirectory
 from swarmevo.config import MODES, Config, ConfigError, config_from_dict, resolve, toml_value
 from swarmevo.progress import Progress
+from swarmevo.shared import selection, tasks
+from swarmevo.shared.runconfig import NEUTRAL_KEYS, import_plugins
 
 STUDY_TASKS = (tasks.NAVIGATION.name, tasks.FORAGING.name)
 PRESETS: dict[str, dict[str, object]] = {
@@ -594,7 +593,7 @@ def main(argv: list[str]) -> int:
             i, n = args.shard
             print(f"shard {i}/{n} done; when every shard is: swarmevo analyze {args.out}")
         return 0
-    from analysis.offline.report import analyze
+    from swarmevo.analysis.offline.report import analyze
 
     try:
         report = analyze(args.out)

@@ -3,8 +3,8 @@ process and one zenoh session; the broker still speaks only through its keys."""
 
 import sys
 
-from comms.broker_node import BrokerNode
-from world.node import serve
+from swarmevo.comms.broker_node import BrokerNode
+from swarmevo.world.node import serve
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-from analysis.offline.pictures import Difference, Tolerance, compare_files
-from analysis.rundir import RunDirectory
+from swarmevo.analysis.offline.pictures import Difference, Tolerance, compare_files
+from swarmevo.analysis.rundir import RunDirectory
 
 ROOT = Path(__file__).resolve().parents[1]
 """The checkout this module is in (tests/browser_check.py is there; not in an installed wheel)."""
@@ -190,7 +190,7 @@ class ReportFigure:
         """Analyse the runs and copy the figure to `path` (done when this returns)."""
         import matplotlib
 
-        from analysis.offline.report import analyze
+        from swarmevo.analysis.offline.report import analyze
 
         figures = analyze(runs, runs / "report").parent / "figures"
         if not (figures / self.figure).is_file():

@@ -4,7 +4,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from analysis.rundir import GenerationsWriter, RunDirectory, SwarmFitness
+from swarmevo.analysis.rundir import GenerationsWriter, RunDirectory, SwarmFitness
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.simulation import Simulation
@@ -40,7 +40,7 @@ def run_inline(config: Config, out: Path, progress: bool | None = None) -> dict[
     steps = config.run.steps
     rec = None
     if config.run.record:  # rerun and pyarrow only when recording (~290 ms, ~70 MB to import)
-        from analysis.live.rrd_writer import open_recording
+        from swarmevo.analysis.live.rrd_writer import open_recording
 
         rec = open_recording(config.run, config.world, config.to_toml(), sim.world.walls, out)
     try:

@@ -17,14 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from analysis.rundir import RunDirectory, account_failure, write_text_atomic
-from comms import access, auth, faults
-from comms import protocol as P
-from comms.runconfig import RunConfig
-from comms.session import free_port, open_session
+from swarmevo.analysis.rundir import RunDirectory, account_failure, write_text_atomic
+from swarmevo.comms import access, auth
+from swarmevo.comms.session import free_port, open_session
 from swarmevo.config import Config
 from swarmevo.progress import Progress
 from swarmevo.runner import RunFailed
+from swarmevo.shared import faults
+from swarmevo.shared import protocol as P
+from swarmevo.shared.runconfig import RunConfig
 
 STOP_GRACE_S = 3.0
 RECORDER_GRACE_S = 30.0
@@ -143,7 +144,7 @@ class Launch:
 
 def robots_per_process(run: RunConfig, cores: int | None = None) -> int:
     """run.robots_per_process, or for 0, from the cores this process may use: the robots split
-    evenly over one robot process per core; 1 under a crash schedule (comms/faults.py)."""
+    evenly over one robot process per core; 1 under a crash schedule (shared/faults.py)."""
     if run.robots_per_process:
         return run.robots_per_process
     if run.crash_rate > 0:
@@ -226,7 +227,7 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
     start = time.perf_counter()
     failure: str | None = None
     session = None
-    world_module = "world" if run.broker_in == "separate" else "swarmevo.host_world"
+    world_module = "swarmevo.world" if run.broker_in == "separate" else "swarmevo.host_world"
     try:
         if run.router_in == "world":
             world = launch.spawn("world", "world", world_module, endpoint, listen=True)
@@ -237,11 +238,11 @@ def run_distributed(config: Config, out: Path, progress: bool | None = None,
             session = open_session("router", listen=[endpoint], config_file=zenoh_config,
                                    **_launcher_security(launch))
         session.declare_subscriber(keys.progress, on_progress)
-        launch.spawn("recorder", "recorder", "analysis.live.recorder", endpoint, "--out", str(out))
+        launch.spawn("recorder", "recorder", "swarmevo.analysis.live.recorder", endpoint, "--out", str(out))
         if run.broker_in == "separate":
-            launch.spawn("broker", "broker", "comms.broker_node", endpoint)
+            launch.spawn("broker", "broker", "swarmevo.comms.broker_node", endpoint)
         for a, b in groups:
-            launch.spawn("robot", f"robots-{a}-{b}", "robot", endpoint, "--ids", f"{a}-{b}")
+            launch.spawn("robot", f"robots-{a}-{b}", "swarmevo.robot", endpoint, "--ids", f"{a}-{b}")
         if run.router_in != "world":
             launch.spawn("world", "world", world_module, endpoint)
         _announce_external(launch, external)
@@ -282,7 +283,7 @@ def _announce_external(launch: Launch, external: list[tuple[int, int]]) -> None:
     endpoint, run id and credential file included."""
     if not external:
         return
-    lines = [shlex.join(launch.command("robot", "robot", launch.endpoint, "--ids", f"{a}-{b}"))
+    lines = [shlex.join(launch.command("robot", "swarmevo.robot", launch.endpoint, "--ids", f"{a}-{b}"))
              for a, b in external]
     write_text_atomic(launch.run_dir.external_file, "".join(ln + "\n" for ln in lines))
     print(f"external robots: start each of these (also in {launch.run_dir.external_file}):",
@@ -341,14 +342,14 @@ def _supervise(launch: Launch, bar: Progress, latest: dict) -> str | None:
             handled.add(id(c))
             if c.role == "broker" and world.returncode is None:
                 n = launch.restarts["broker"] = launch.restarts.get("broker", 0) + 1
-                launch.spawn("broker", f"broker-restart-{n}", "comms.broker_node", launch.endpoint)
+                launch.spawn("broker", f"broker-restart-{n}", "swarmevo.comms.broker_node", launch.endpoint)
             elif c.role == "robot" and world.returncode is None and launch.config.run.lives:
                 group = c.name.split("#")[0]
                 n = launch.restarts.get(group, 0) + 1
                 if not _has_life(launch.config.run, group, n):
                     continue
                 launch.restarts[group] = n
-                launch.spawn("robot", f"{group}#{n}", "robot", launch.endpoint,
+                launch.spawn("robot", f"{group}#{n}", "swarmevo.robot", launch.endpoint,
                              "--ids", group.removeprefix("robots-"), "--incarnation", str(n))
             elif c.role in ("world", "broker"):
                 return f"{c.name} exited with status {c.returncode}"

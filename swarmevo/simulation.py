@@ -11,13 +11,13 @@ then pymunk's step and the world's update (World.advance).
 
 import numpy as np
 
-from comms import faults, random_streams, tasks
-from comms.broker import Broker, Deliveries
-from comms.generation import GenerationRecord
-from robot.medea import RobotBatch
+from swarmevo.comms.broker import Broker, Deliveries
 from swarmevo.config import Config
+from swarmevo.robot.medea import RobotBatch
+from swarmevo.shared import faults, random_streams, tasks
+from swarmevo.shared.generation import GenerationRecord
 from swarmevo.tick import CompiledTick
-from world.core import World
+from swarmevo.world.core import World
 
 
 class Simulation:
@@ -47,7 +47,7 @@ class Simulation:
         self.tick = 0
         self._middle = CompiledTick(self.robots, self.broker, self.world)
         self._faults = faults.events(run)
-        """tick -> [(robot, life)]: scheduled crashes (-1) and new lives (comms/faults.py)."""
+        """tick -> [(robot, life)]: scheduled crashes (-1) and new lives (shared/faults.py)."""
 
     def _apply_faults(self, tick: int) -> None:
         seed = self.config.run.seed

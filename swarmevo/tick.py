@@ -20,18 +20,18 @@ Python as in the distributed mode, and only act and advance are compiled here.
 
 import numpy as np
 
-from comms import broker as broker_core
-from comms import jit
-from comms.broker import Broker, Deliveries, drops, in_range_pairs
-from comms.generation import GenerationRecord
-from comms.jit import kernel
-from comms.tasks import OBSTACLE
-from robot import behaviour, controller, medea
-from robot.jit import compiled
-from robot.medea import RobotBatch
-from world import sensors
-from world.core import World
-from world.sensors import command_velocities
+from swarmevo.comms import broker as broker_core
+from swarmevo.comms.broker import Broker, Deliveries, drops, in_range_pairs
+from swarmevo.robot import behaviour, controller, medea
+from swarmevo.robot.jit import compiled
+from swarmevo.robot.medea import RobotBatch
+from swarmevo.shared import jit
+from swarmevo.shared.generation import GenerationRecord
+from swarmevo.shared.jit import kernel
+from swarmevo.shared.tasks import OBSTACLE
+from swarmevo.world import sensors
+from swarmevo.world.core import World
+from swarmevo.world.sensors import command_velocities
 
 observe = compiled(behaviour.observe)
 act = compiled(controller.act)

@@ -35,11 +35,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
-from analysis.live import rrd_writer
-from analysis.offline import rrd_reader
-from analysis.offline.check import RecordingState, recording_state
-from analysis.rundir import RECORDING, RunDirectory
 from swarmevo import viewer_page
+from swarmevo.analysis.live import rrd_writer
+from swarmevo.analysis.offline import rrd_reader
+from swarmevo.analysis.offline.check import RecordingState, recording_state
+from swarmevo.analysis.rundir import RECORDING, RunDirectory
 
 WEB_PORT, DATA_PORT, BIND = 9090, 9876, "127.0.0.1"
 SERVER_START_S = 30.0

@@ -19,7 +19,7 @@ import urllib.request
 from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
-from analysis.live.rrd_writer import TICK
+from swarmevo.analysis.live.rrd_writer import TICK
 
 PAUSED = 1
 """rerun.viewer_control.v1alpha1.PlayState.PLAY_STATE_PAUSED."""

@@ -43,10 +43,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from analysis.live import rrd_writer as R  # noqa: E402
-from analysis.offline import rrd_reader as rrd  # noqa: E402
-from analysis.offline.pictures import differing  # noqa: E402
-from comms.session import free_port  # noqa: E402
+from swarmevo.analysis.live import rrd_writer as R  # noqa: E402
+from swarmevo.analysis.offline import rrd_reader as rrd  # noqa: E402
+from swarmevo.analysis.offline.pictures import differing  # noqa: E402
+from swarmevo.comms.session import free_port  # noqa: E402
+
 from swarmevo import viewer_page  # noqa: E402
 from tests.screen_checks import Arena, Expected, Seen, find_arena, inspect  # noqa: E402
 

@@ -9,11 +9,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
-
-from comms import access
-from comms import protocol as P
-from comms.generation import GenerationRecord
-from comms.session import config as session_config
+from swarmevo.comms import access
+from swarmevo.comms.session import config as session_config
+from swarmevo.shared import protocol as P
+from swarmevo.shared.generation import GenerationRecord
 
 
 def wait_for(condition: Callable[[], object], timeout: float, what: str) -> object:

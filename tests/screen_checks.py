@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
-
-from analysis.live import rrd_writer as R
-from world.arena import INTERIOR_WALLS
+from swarmevo.analysis.live import rrd_writer as R
+from swarmevo.world.arena import INTERIOR_WALLS
 
 TOLERANCE = 40
 """Largest difference per channel between a pixel and a colour that counts as that colour."""

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from swarmevo.comms import access
+from swarmevo.comms.session import free_port, open_session, publisher
+from swarmevo.shared import protocol as P
 
-from comms import access
-from comms import protocol as P
-from comms.session import free_port, open_session, publisher
 from tests.helpers import twin, wait_for
 
 N = 6

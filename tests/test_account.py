@@ -10,9 +10,10 @@ import threading
 import time
 from pathlib import Path
 
-from analysis.live.recorder import STATS_WAIT_S
-from comms import protocol as P
-from comms.session import open_session
+from swarmevo.analysis.live.recorder import STATS_WAIT_S
+from swarmevo.comms.session import open_session
+from swarmevo.shared import protocol as P
+
 from tests.helpers import cmdline, processes_mentioning, wait_for
 from tests.test_distributed import small
 
@@ -46,7 +47,7 @@ def launched(out: Path) -> tuple[str, str] | None:
         lines = (out / "logs" / "commands.txt").read_text().splitlines()
     except FileNotFoundError:
         return None
-    robots = [ln.split() for ln in lines if " -m robot " in ln]
+    robots = [ln.split() for ln in lines if " -m swarmevo.robot " in ln]
     if len(robots) < 4:
         return None
     return robots[-1][robots[-1].index("--connect") + 1], robots[-1][robots[-1].index("--run-id") + 1]

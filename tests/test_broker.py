@@ -1,7 +1,6 @@
 import numpy as np
-
-from comms.broker import Broker
-from comms.config import CommsConfig
+from swarmevo.comms.broker import Broker
+from swarmevo.comms.config import CommsConfig
 
 
 def route_once(broker, positions, broadcasting, listening, tick=0, n_genes=3):

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.comms.broker import Broker, Deliveries
+from swarmevo.comms.config import CommsConfig
 
-from comms.broker import Broker, Deliveries
-from comms.config import CommsConfig
 from swarmevo.config import ConfigError, config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.analysis.live import rrd_writer as R
+from swarmevo.analysis.offline import rrd_reader as rrd
+from swarmevo.world.arena import INTERIOR_WALLS
 
-from analysis.live import rrd_writer as R
-from analysis.offline import rrd_reader as rrd
 from tests import browser_check as B
 from tests import screen_checks as S
-from world.arena import INTERIOR_WALLS
 
 ARENA = (600.0, 400.0)
 LEFT, TOP = 30, 110  # the arena's inner rectangle on the picture, one pixel per unit

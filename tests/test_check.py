@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from swarmevo.analysis import rundir
+from swarmevo.analysis.live import rrd_writer as R
+from swarmevo.analysis.offline import check
+from swarmevo.analysis.offline import rrd_reader as rrd
 
-from analysis import rundir
-from analysis.live import rrd_writer as R
-from analysis.offline import check
-from analysis.offline import rrd_reader as rrd
 from swarmevo import cli, view
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from swarmevo.shared.runconfig import choices
 
-from comms.runconfig import choices
 from swarmevo import cli
 from swarmevo.config import SECTIONS, Config
 
@@ -165,17 +165,18 @@ def test_broken_configs_through_the_real_command(tmp_path: Path) -> None:
 
 # A node reads the run file through the same dataclasses: [run] and [comms], and its own sections.
 NODES = {
-    "world": ("world.node", ("run", "comms", "world")),
+    "swarmevo.world": ("swarmevo.world.node", ("run", "comms", "world")),
     "swarmevo.host_world": ("swarmevo.host_world", ("run", "comms", "world")),
-    "robot": ("robot.node", ("run", "comms", "robot")),
-    "comms.broker_node": ("comms.broker_node", ("run", "comms")),
-    "analysis.live.recorder": ("analysis.live.recorder", ("run", "comms", "world", "robot")),
+    "swarmevo.robot": ("swarmevo.robot.node", ("run", "comms", "robot")),
+    "swarmevo.comms.broker_node": ("swarmevo.comms.broker_node", ("run", "comms")),
+    "swarmevo.analysis.live.recorder": ("swarmevo.analysis.live.recorder",
+                                        ("run", "comms", "world", "robot")),
 }
 
 
 def node_argv(module: str, conf: Path, tmp_path: Path) -> list[str]:
     """A node's command line, connecting to a port nothing listens on."""
-    from comms.session import free_port
+    from swarmevo.comms.session import free_port
 
     argv = ["--config", str(conf), "--run-id", "fuzz", "--connect", f"tcp/127.0.0.1:{free_port()}"]
     return argv + (["--out", str(tmp_path / "out")] if "recorder" in module else [])
@@ -195,9 +196,9 @@ def test_a_node_refuses_a_hand_edited_run_file_naming_the_key(
         monkeypatch: pytest.MonkeyPatch) -> None:
     import importlib
 
-    import comms.runfile
+    import swarmevo.comms.runfile
 
-    monkeypatch.setattr(comms.runfile, "exit_on_sigterm", lambda: None)
+    monkeypatch.setattr(swarmevo.comms.runfile, "exit_on_sigterm", lambda: None)
     main = importlib.import_module(NODES[module][0]).main
     rng = np.random.default_rng(len(module))
     names = set()
@@ -220,15 +221,15 @@ def test_a_node_refuses_a_bad_value_through_the_real_command(tmp_path: Path) -> 
     nested["run"]["deadline_s"] = 0.0
     conf = tmp_path / "c.toml"
     conf.write_text(toml_text(nested))
-    r = subprocess.run([sys.executable, "-m", "robot", *node_argv("robot", conf, tmp_path)],
+    r = subprocess.run([sys.executable, "-m", "swarmevo.robot", *node_argv("robot", conf, tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr == (
-        "python -m robot: run.deadline_s: 0.0 is out of range; allowed: a number from 0.001 "
+        "python -m swarmevo.robot: run.deadline_s: 0.0 is out of range; allowed: a number from 0.001 "
         "to 3600.0\n")
 
 
 def test_choices_may_be_named_when_validated() -> None:
-    from comms.runconfig import ConfigError, choices, section_from_dict
+    from swarmevo.shared.runconfig import ConfigError, choices, section_from_dict
 
     registered = ["a"]
 

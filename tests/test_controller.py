@@ -1,7 +1,6 @@
 import numpy as np
-
-from comms.tasks import FORAGING, NAVIGATION
-from robot import controller
+from swarmevo.robot import controller
+from swarmevo.shared.tasks import FORAGING, NAVIGATION
 
 
 def test_weight_counts_match_the_study():

@@ -24,11 +24,11 @@ import threading
 from pathlib import Path
 
 import numpy as np
+from swarmevo.comms import account
+from swarmevo.comms.session import BLOCK, open_session
+from swarmevo.shared import protocol as P
+from swarmevo.shared.tasks import NAVIGATION
 
-from comms import account
-from comms import protocol as P
-from comms.session import BLOCK, open_session
-from comms.tasks import NAVIGATION
 from swarmevo.config import config_from_dict
 from tests.helpers import run_router, telemetry
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.analysis.rundir import GENERATION_COLUMNS
 
-from analysis.rundir import GENERATION_COLUMNS
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
@@ -146,8 +146,8 @@ def test_ctrl_c_leaves_no_child_alive(tmp_path):
 
 
 def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
-    from analysis.live import rrd_writer as R
-    from analysis.offline import rrd_reader as rrd
+    from swarmevo.analysis.live import rrd_writer as R
+    from swarmevo.analysis.offline import rrd_reader as rrd
 
     cfg = small(steps=600, record_every=10, loss=0.25)
     dist = run_distributed(cfg, tmp_path / "rec")
@@ -167,7 +167,7 @@ def test_recording_in_distributed_mode_and_a_recorder_crash(tmp_path):
     proc, out = launch_cli(tmp_path)
     try:
         wait_for(lambda: rows(out) >= 3, 120, "the first generations")
-        kill_one(str(out), "analysis.live.recorder")
+        kill_one(str(out), "swarmevo.analysis.live.recorder")
         proc.communicate(timeout=180)
     finally:
         proc.kill()
@@ -187,7 +187,7 @@ def test_broker_killed_is_restarted_and_robots_evolve_meanwhile(tmp_path):
     proc, out = launch_cli(tmp_path, cfg=small(steps=5000, broker_in="separate"))
     try:
         wait_for(lambda: rows(out) >= 10, 120, "the first generations")
-        kill_one(str(out), " -m comms.broker_node ")
+        kill_one(str(out), " -m swarmevo.comms.broker_node ")
         _, stderr = proc.communicate(timeout=240)
     finally:
         proc.kill()

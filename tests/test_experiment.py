@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.analysis.offline.report import analyze
+from swarmevo.analysis.rundir import GENERATION_COLUMNS
 
-from analysis.offline.report import analyze
-from analysis.rundir import GENERATION_COLUMNS
 from swarmevo.config import config_from_dict
 from swarmevo.experiment import (
     Cell,
@@ -253,7 +253,7 @@ runner_missing = importlib.util.find_spec("swarmevo.runner") is None
 
 @pytest.mark.skipif(runner_missing, reason="swarmevo.runner (the inline runner) is not importable")
 def test_quick_preset_end_to_end_produces_the_report(tmp_path, capsys):
-    from analysis.rundir import SwarmFitness
+    from swarmevo.analysis.rundir import SwarmFitness
 
     root = tmp_path / "quick"
     argv = ["--preset", "quick", "--runs", "2", "--steps", "5000", "--robots", "4",

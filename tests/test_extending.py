@@ -5,9 +5,9 @@ import csv
 import json
 
 import numpy as np
+from swarmevo.analysis.offline.report import analyze
+from swarmevo.shared.selection import register
 
-from analysis.offline.report import analyze
-from robot.selection import register
 from swarmevo.config import config_from_dict
 from swarmevo.experiment import main as experiment
 from swarmevo.runner import run

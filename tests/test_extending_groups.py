@@ -12,15 +12,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.shared import protocol
+from swarmevo.shared.tasks import NAVIGATION, SENSOR_GROUPS, SensorGroup, Task, register_group
+from swarmevo.world import sensors
+from swarmevo.world.config import WorldConfig
+from swarmevo.world.core import World
 
-from comms import protocol
-from comms.tasks import NAVIGATION, SENSOR_GROUPS, SensorGroup, Task, register_group
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
-from world import sensors
-from world.config import WorldConfig
-from world.core import World
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "extending.md"

@@ -1,4 +1,4 @@
-"""Fault models shared by both modes: scheduled crashes (comms/faults.py) and the broadcast period
+"""Fault models shared by both modes: scheduled crashes (shared/faults.py) and the broadcast period
 (robot.broadcast_every); the burst loss model's tests are in test_broker_models.py."""
 
 import csv
@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.shared import faults, random_streams
 
-from comms import faults, random_streams
 from swarmevo.config import ConfigError, config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed

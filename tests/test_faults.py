@@ -8,10 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from analysis.rundir import GENERATION_COLUMNS
-from comms import access
-from comms import protocol as P
-from comms.session import free_port, open_session
+from swarmevo.analysis.rundir import GENERATION_COLUMNS
+from swarmevo.comms import access
+from swarmevo.comms.session import free_port, open_session
+from swarmevo.shared import protocol as P
+
 from swarmevo.config import config_from_dict
 from tests.helpers import listening, wait_for
 
@@ -38,9 +39,9 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
         world = node("world", conf, endpoint, run_id, log, listen=True)
         procs.append(world)
         wait_for(lambda: listening(endpoint), 60, "the world's router")
-        others = [node("analysis.live.recorder", conf, endpoint, run_id, log, "--out",
+        others = [node("swarmevo.analysis.live.recorder", conf, endpoint, run_id, log, "--out",
                        str(tmp_path / "run")),
-                  node("comms.broker_node", conf, endpoint, run_id, log),
+                  node("swarmevo.comms.broker_node", conf, endpoint, run_id, log),
                   node("robot", conf, endpoint, run_id, log, "--ids", "0-1"),
                   node("robot", conf, endpoint, run_id, log, "--ids", "2-3")]
         procs += others
@@ -72,8 +73,8 @@ def test_a_node_whose_router_is_unreachable_exits_naming_the_endpoint(tmp_path):
     conf = tmp_path / "config.toml"
     conf.write_text(config_from_dict({"run": {"robots": 2}}).to_toml())
     nowhere = f"tcp/127.0.0.1:{free_port()}"
-    for module, extra in (("robot", ["--ids", "0-1"]), ("comms.broker_node", []),
-                          ("analysis.live.recorder", ["--out", str(tmp_path / "run")])):
+    for module, extra in (("robot", ["--ids", "0-1"]), ("swarmevo.comms.broker_node", []),
+                          ("swarmevo.analysis.live.recorder", ["--out", str(tmp_path / "run")])):
         r = subprocess.run([sys.executable, "-m", module, "--config", str(conf), "--run-id", "x",
                             "--connect", nowhere, *extra], capture_output=True, text=True,
                            timeout=120)
@@ -84,9 +85,9 @@ def test_a_node_whose_router_is_unreachable_exits_naming_the_endpoint(tmp_path):
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         busy = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
-        r = subprocess.run([sys.executable, "-m", "world", "--config", str(conf), "--run-id", "x",
+        r = subprocess.run([sys.executable, "-m", "swarmevo.world", "--config", str(conf), "--run-id", "x",
                             "--listen", busy], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 1 and r.stderr.startswith(f"python -m world: cannot listen on {busy}")
+    assert r.returncode == 1 and r.stderr.startswith(f"python -m swarmevo.world: cannot listen on {busy}")
     assert r.stderr.count("\n") == 1
 
 
@@ -101,25 +102,25 @@ def test_a_credential_that_is_bad_or_refused_exits_naming_it(tmp_path):
                           access_control=access.access_control(keys, [robots], 2))
     try:
         def robot(credentials: Path) -> subprocess.CompletedProcess:
-            return subprocess.run([sys.executable, "-m", "robot", "--config", str(conf),
+            return subprocess.run([sys.executable, "-m", "swarmevo.robot", "--config", str(conf),
                                    "--run-id", "x", "--connect", endpoint, "--ids", "0-1",
                                    "--credentials", str(credentials)],
                                   capture_output=True, text=True, timeout=120)
 
         (tmp_path / "bad.txt").write_text("robots-0-1 no colon\n")
         r = robot(tmp_path / "bad.txt")
-        assert r.returncode == 2 and r.stderr.startswith("python -m robot: --credentials: ")
+        assert r.returncode == 2 and r.stderr.startswith("python -m swarmevo.robot: --credentials: ")
         wrong = access.write_credentials(tmp_path / "wrong.txt",
                                          [access.Credential("robots-0-1", "guess")])
         r = robot(wrong)
         assert (r.returncode, r.stderr) == (  # refused, not unreachable: the port answers
-            1, f"python -m robot: the zenoh router at {endpoint} refused the session: it did not "
+            1, f"python -m swarmevo.robot: the zenoh router at {endpoint} refused the session: it did not "
                f"accept the credential in {wrong} (--credentials), or another live session holds "
                    "it (one session per credential)\n")
     finally:
         router.close()
     (tmp_path / "strangers.txt").write_text("admin:secret\n")
-    r = subprocess.run([sys.executable, "-m", "world", "--config", str(conf), "--run-id", "x",
+    r = subprocess.run([sys.executable, "-m", "swarmevo.world", "--config", str(conf), "--run-id", "x",
                         "--listen", f"tcp/127.0.0.1:{free_port()}", "--credentials",
                         str(tmp_path / "strangers.txt")], capture_output=True, text=True,
                        timeout=120)

@@ -7,10 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from comms import random_streams, tasks
-from robot.config import RobotConfig
-from robot.medea import RobotBatch
+from swarmevo.robot.config import RobotConfig
+from swarmevo.robot.medea import RobotBatch
+from swarmevo.shared import random_streams, tasks
 
 CFG = RobotConfig(evaluation_ticks=40, evaluation_jitter=15, listening_ticks=9)
 

@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from swarmevo.analysis.rundir import GENERATION_COLUMNS
+from swarmevo.comms import access, runfile
+from swarmevo.comms.session import BLOCK, open_session
+from swarmevo.robot import node as robot_node
+from swarmevo.shared import protocol as P
+from swarmevo.shared.tasks import FORAGING
 
-from analysis.rundir import GENERATION_COLUMNS
-from comms import access, runfile
-from comms import protocol as P
-from comms.session import BLOCK, open_session
-from comms.tasks import FORAGING
-from robot import node as robot_node
 from swarmevo.config import config_from_dict
 from tests.helpers import (
     cmdline,

@@ -12,9 +12,9 @@ from pathlib import Path
 import matplotlib.image
 import numpy as np
 import pytest
+from swarmevo.analysis.offline import figures
+from swarmevo.analysis.offline.pictures import Tolerance, compare, read
 
-from analysis.offline import figures
-from analysis.offline.pictures import Tolerance, compare, read
 from swarmevo import experiment
 from swarmevo import images as I
 from tests import browser_check

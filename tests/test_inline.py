@@ -5,10 +5,11 @@ import tomllib
 
 import numpy as np
 import pytest
+from swarmevo.analysis.rundir import GENERATION_COLUMNS
+from swarmevo.comms import broker
+from swarmevo.robot.medea import RobotBatch
+from swarmevo.shared import random_streams
 
-from analysis.rundir import GENERATION_COLUMNS
-from comms import broker, random_streams
-from robot.medea import RobotBatch
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.simulation import Simulation

@@ -8,8 +8,9 @@ import sys
 import threading
 from pathlib import Path
 
-from comms.session import config as zenoh_config
-from comms.session import open_session
+from swarmevo.comms.session import config as zenoh_config
+from swarmevo.comms.session import open_session
+
 from swarmevo.config import config_from_dict
 from tests.helpers import cmdline, processes_mentioning, wait_for
 

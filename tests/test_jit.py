@@ -1,4 +1,4 @@
-"""comms/jit.py: a kernel's numba cache also checks the files of the kernels it calls."""
+"""shared/jit.py: a kernel's numba cache also checks the files of the kernels it calls."""
 
 import os
 import subprocess
@@ -18,7 +18,7 @@ def run(tmp_path: Path) -> str:
 
 def test_a_change_in_a_called_file_invalidates_the_cache(tmp_path):
     (tmp_path / "inner.py").write_text(textwrap.dedent("""
-        from comms.jit import kernel
+        from swarmevo.shared.jit import kernel
 
         @kernel
         def plus(x):
@@ -26,7 +26,7 @@ def test_a_change_in_a_called_file_invalidates_the_cache(tmp_path):
     """))
     (tmp_path / "outer.py").write_text(textwrap.dedent("""
         import inner
-        from comms.jit import kernel
+        from swarmevo.shared.jit import kernel
         from inner import plus
 
         @kernel(depends=(inner,))
@@ -40,7 +40,7 @@ def test_a_change_in_a_called_file_invalidates_the_cache(tmp_path):
 
 
 def test_numba_is_imported_without_scipy_linalg():
-    script = ("import sys; from comms import jit; from world import arena; "
+    script = ("import sys; from swarmevo.comms import jit; from swarmevo.world import arena; "
               "arena.point_segment_distance(0.0, 0.0, 1.0, 0.0, 1.0, 1.0); "
               "print('scipy.linalg' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", script], env=dict(os.environ, PYTHONPATH=str(ROOT)),
@@ -58,8 +58,8 @@ def test_a_kernel_called_by_address_runs_passes_its_exception_on_and_checks_the_
         import numpy as np
         from numba import types
 
-        from comms import jit
-        from comms.jit import kernel
+        from swarmevo.comms import jit
+        from swarmevo.shared.jit import kernel
 
         SIGNATURE = (types.float64[::1], types.int64)
         call = jit.caller(SIGNATURE)
@@ -83,8 +83,7 @@ def test_a_kernel_called_by_address_runs_passes_its_exception_on_and_checks_the_
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
     import by_address as m
-
-    from comms import jit
+    from swarmevo.shared import jit
     addresses = np.array([jit.address(k, m.SIGNATURE) for k in (m.add_one, m.add_one)])
     out = np.zeros(2)
     m.run(addresses, out)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.analysis.offline import lineage
+from swarmevo.analysis.offline.report import analyze
 
-from analysis.offline import lineage
-from analysis.offline.report import analyze
 from swarmevo.config import config_from_dict
 
 COLUMNS = ("robot", "generation", "start_tick", "end_tick", "fitness", "parent",

@@ -5,7 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from comms.runconfig import RunConfig
+from swarmevo.shared.runconfig import RunConfig
+
 from swarmevo.cli import SPARKS, sparkline
 from swarmevo.config import config_from_dict
 from swarmevo.launcher import robot_groups, robots_per_process

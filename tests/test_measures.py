@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-
-from analysis.offline.measures import (
+from swarmevo.analysis.offline.measures import (
     above_target,
     average_accumulated,
     fixed_budget,

@@ -1,12 +1,11 @@
 import numpy as np
-
-from comms import random_streams
-from comms.generation import PoolEntry
-from comms.tasks import navigation_reward
-from robot import behaviour
-from robot.config import RobotConfig
-from robot.medea import RobotBatch
-from world.config import WorldConfig
+from swarmevo.robot import behaviour
+from swarmevo.robot.config import RobotConfig
+from swarmevo.robot.medea import RobotBatch
+from swarmevo.shared import random_streams
+from swarmevo.shared.generation import PoolEntry
+from swarmevo.shared.tasks import navigation_reward
+from swarmevo.world.config import WorldConfig
 
 DEFAULT = RobotConfig()
 

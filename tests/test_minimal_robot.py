@@ -64,7 +64,7 @@ def test_the_minimal_robot_of_the_doc_joins_a_run_and_reproduces_inline(
                            "logs/external.txt")
         cmd = shlex.split(line)
         at = cmd.index("-m")
-        assert cmd[at + 1] == "robot"
+        assert cmd[at + 1] == "swarmevo.robot"
         with open(log, "wb") as f:
             robot = subprocess.Popen([cmd[0], str(minimal_robot(tmp_path)), *cmd[at + 2:]],
                                      stdout=f, stderr=subprocess.STDOUT)

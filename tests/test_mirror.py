@@ -23,13 +23,13 @@ import math
 
 import numpy as np
 import pytest
+from swarmevo.robot import controller
+from swarmevo.shared.tasks import FORAGING, N_RAYS, NAVIGATION, Task, navigation_reward
+from swarmevo.world.config import WorldConfig
+from swarmevo.world.core import World
 
-from comms.tasks import FORAGING, N_RAYS, NAVIGATION, Task, navigation_reward
-from robot import controller
 from swarmevo.config import Config
 from swarmevo.simulation import Simulation
-from world.config import WorldConfig
-from world.core import World
 
 N_ROBOTS = 20
 TICKS = 600

@@ -9,9 +9,9 @@ import subprocess
 import sys
 
 import pytest
+from swarmevo.comms import access
+from swarmevo.comms.session import free_port
 
-from comms import access
-from comms.session import free_port
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from tests.helpers import listening, wait_for
@@ -78,10 +78,10 @@ def test_robots_in_another_network_namespace_join_the_run(tmp_path, guest_host):
                     "--credentials", str(users)])]
     try:
         wait_for(lambda: listening(endpoint), 60, "the world's router")
-        procs.append(start([sys.executable, "-m", "analysis.live.recorder", *common, "--connect",
+        procs.append(start([sys.executable, "-m", "swarmevo.analysis.live.recorder", *common, "--connect",
                             endpoint, "--out", str(out), "--write-summary", *login("recorder")]))
         for ids in ("0-1", "2-3"):
-            procs.append(start(["ip", "netns", "exec", guest_host, sys.executable, "-m", "robot",
+            procs.append(start(["ip", "netns", "exec", guest_host, sys.executable, "-m", "swarmevo.robot",
                                 *common, "--connect", endpoint, "--ids", ids,
                                 *login(f"robots-{ids}")]))
         wait_for(lambda: procs[1].poll() is not None, 120, "the recorder to finish")

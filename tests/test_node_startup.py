@@ -14,24 +14,25 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from swarmevo.comms import access
+from swarmevo.comms.session import free_port, open_session
 
-from comms import access
-from comms.session import free_port, open_session
 from swarmevo.config import Config
 from tests.helpers import listening, wait_for
 
-NODES = ("robot", "world", "comms.broker_node", "swarmevo.host_world", "analysis.live.recorder")
+NODES = ("swarmevo.robot", "swarmevo.world", "swarmevo.comms.broker_node", "swarmevo.host_world",
+         "swarmevo.analysis.live.recorder")
 
 FAULT = """import runpy, sys
-import comms.session
+import swarmevo.comms.session
 def fault(*args, **kwargs):
     raise ValueError("injected: the node's first step after joining")
-comms.session.Mailbox = fault  # every node builds its Mailbox first, once it has joined
+swarmevo.comms.session.Mailbox = fault  # every node builds its Mailbox first, once it has joined
 sys.argv[0] = {module!r}
 runpy.run_module({module!r}, run_name="__main__", alter_sys=True)
 """
 """`python -c` code that runs node `module` as `python -m` does, with the first step after
-joining raising ValueError (comms.session.Mailbox is imported by each node at start-up)."""
+joining raising ValueError (swarmevo.comms.session.Mailbox is imported by each node at start-up)."""
 
 
 def command(module: str, where: Path, *argv: str, config: str | None = None,
@@ -43,7 +44,7 @@ def command(module: str, where: Path, *argv: str, config: str | None = None,
     path = home / "config.toml"
     path.write_text(Config().to_toml() if config is None else config)
     run = ["-c", FAULT.format(module=module)] if fault else ["-m", module]
-    extra = ["--out", str(home / "out")] if module == "analysis.live.recorder" else []
+    extra = ["--out", str(home / "out")] if module == "swarmevo.analysis.live.recorder" else []
     return [sys.executable, *run, "--config", str(path), "--run-id", "t", *extra, *argv]
 
 
@@ -139,15 +140,15 @@ def test_no_connect_exits_2_naming_the_flag(tmp_path):
         assert code == 2, (module, err)
         line = one_line(module, err, "--connect: required", "e.g. tcp/127.0.0.1:7447")
         assert "None" not in line
-        assert ("--listen" in line) == (module in ("world", "swarmevo.host_world")), line
+        assert ("--listen" in line) == (module in ("swarmevo.world", "swarmevo.host_world")), line
 
 
 def test_a_missing_or_unknown_flag_exits_2_in_one_line(tmp_path, closed):
-    robot = command("robot", tmp_path, "--connect", closed)
+    robot = command("swarmevo.robot", tmp_path, "--connect", closed)
     no_run_id = robot[:robot.index("--run-id")] + robot[robot.index("--run-id") + 2:]
     results = run_all([no_run_id, robot + ["--bogus"]])
-    one_line("robot", results[0][1], "required", "--run-id")
-    one_line("robot", results[1][1], "unrecognized arguments: --bogus")
+    one_line("swarmevo.robot", results[0][1], "required", "--run-id")
+    one_line("swarmevo.robot", results[1][1], "unrecognized arguments: --bogus")
     assert [code for code, _ in results] == [2, 2]
 
 
@@ -165,10 +166,10 @@ def test_unreadable_files_bad_endpoints_and_ids_exit_2(tmp_path, closed):
              (["--connect", "nowhere"], ("--connect", "nowhere")),
              (["--connect", closed, "--ids", "99"], ("--ids", "run.robots")),
              (["--connect", closed, "--ids", "x"], ("--ids", "'x'"))]
-    results = run_all([command("robot", tmp_path, *argv) for argv, _ in cases])
+    results = run_all([command("swarmevo.robot", tmp_path, *argv) for argv, _ in cases])
     for (argv, words), (code, err) in zip(cases, results, strict=True):
         assert code == 2, (argv, err)
-        one_line("robot", err, *words)
+        one_line("swarmevo.robot", err, *words)
 
 
 # --- a peer that is not there or refuses: exit 1, one line naming the endpoint ------------
@@ -194,13 +195,13 @@ def test_a_refused_credential_exits_1_in_other_words(tmp_path, router):
 def test_no_credential_for_a_router_that_asks_for_one_and_a_port_in_use(tmp_path, router):
     endpoint, _ = router
     (code, err), (listen_code, listen_err) = run_all([
-        command("robot", tmp_path, "--connect", endpoint),
-        command("world", tmp_path, "--listen", endpoint)])
+        command("swarmevo.robot", tmp_path, "--connect", endpoint),
+        command("swarmevo.world", tmp_path, "--listen", endpoint)])
     assert code == 1, err
-    one_line("robot", err, f"the zenoh router at {endpoint} refused the session",
+    one_line("swarmevo.robot", err, f"the zenoh router at {endpoint} refused the session",
              "asks for a credential (--credentials)")
     assert listen_code == 1, listen_err
-    one_line("world", listen_err, f"cannot listen on {endpoint}")
+    one_line("swarmevo.world", listen_err, f"cannot listen on {endpoint}")
 
 
 # --- after joining: a failure, not a config error -------------------------------------------

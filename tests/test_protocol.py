@@ -1,4 +1,4 @@
-"""The wire codecs (comms/protocol.py) against themselves and against docs/protocol.md.
+"""The wire codecs (shared/protocol.py) against themselves and against docs/protocol.md.
 
 Unit tests only: no zenoh session, no network.
 """
@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from comms import protocol as P
-from comms.generation import COLUMNS, GenerationRecord, PoolEntry
+from swarmevo.shared import protocol as P
+from swarmevo.shared.generation import COLUMNS, GenerationRecord, PoolEntry
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "protocol.md"
 S_FORAGING, S_NAVIGATION = 16, 8

@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from swarmevo.analysis.live.recorder import RecorderNode
+from swarmevo.shared import protocol as P
+from swarmevo.shared.runconfig import RunConfig
 
-from analysis.live.recorder import RecorderNode
-from comms import protocol as P
-from comms.runconfig import RunConfig
 from tests.helpers import telemetry
 
 N = 4

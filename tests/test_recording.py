@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from swarmevo.analysis.live import rrd_writer as R
+from swarmevo.analysis.offline import rrd_reader as rrd
+from swarmevo.shared.tasks import NAVIGATION
 
-from analysis.live import rrd_writer as R
-from analysis.offline import rrd_reader as rrd
-from comms.tasks import NAVIGATION
 from tests.helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -385,7 +385,7 @@ CHILD = textwrap.dedent("""
     from pathlib import Path
     sys.path.insert(0, {root!r}); sys.path.insert(0, {tests!r})
     from test_recording import synthetic, N, WALLS, CONFIG, RADIUS
-    from analysis.live.rrd_writer import Recording
+    from swarmevo.analysis.live.rrd_writer import Recording
     data = synthetic()
     rec = Recording(Path({path!r}), config_toml=CONFIG, walls=WALLS, robot_radius=RADIUS, food_radius=1.5,
                     n_robots=N, every=1, chunk_rows=5)

@@ -6,9 +6,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from swarmevo.analysis.live import rrd_writer as R
+from swarmevo.analysis.offline import rrd_reader as rrd
 
-from analysis.live import rrd_writer as R
-from analysis.offline import rrd_reader as rrd
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.simulation import Simulation

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from swarmevo.analysis.offline.report import analyze
+from swarmevo.analysis.rundir import GENERATION_COLUMNS
 
-from analysis.offline.report import analyze
-from analysis.rundir import GENERATION_COLUMNS
 from swarmevo.config import config_from_dict
 from swarmevo.experiment import main as experiment
 

@@ -10,11 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from swarmevo.analysis import rundir
+from swarmevo.analysis.rundir import RunDirectory
+from swarmevo.comms.session import free_port
+from swarmevo.shared.runconfig import ConfigError, RunConfig
 
-from analysis import rundir
-from analysis.rundir import RunDirectory
-from comms.runconfig import ConfigError, RunConfig
-from comms.session import free_port
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
@@ -166,7 +166,7 @@ def test_a_recorder_started_by_hand_writes_the_summary_in_the_one_schema(tmp_pat
     procs = [start("swarmevo.host_world", "--listen", endpoint)]
     try:
         wait_for(lambda: listening(endpoint), 60, "the world's router")
-        procs.append(start("analysis.live.recorder", "--connect", endpoint, "--out", str(out.path),
+        procs.append(start("swarmevo.analysis.live.recorder", "--connect", endpoint, "--out", str(out.path),
                            "--write-summary"))
         procs.append(start("robot", "--connect", endpoint, "--ids", "0-3"))
         wait_for(lambda: procs[1].poll() is not None, 120, "the recorder to finish")

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-
-from comms.runconfig import ConfigError
-from robot.config import RobotConfig
-from robot.mutation import mutate
-from robot.selection import (
+from swarmevo.robot.config import RobotConfig
+from swarmevo.robot.mutation import mutate
+from swarmevo.shared.runconfig import ConfigError
+from swarmevo.shared.selection import (
     METHODS,
     rank_probabilities,
     select_best,

@@ -6,8 +6,8 @@ import threading
 from pathlib import Path
 
 import pytest
+from swarmevo.comms.session import Inflow, direct_callback, free_port, open_session, publisher
 
-from comms.session import Inflow, direct_callback, free_port, open_session, publisher
 from tests.helpers import wait_for
 
 
@@ -62,7 +62,7 @@ def test_inflow_holds_samples_in_order_until_drained(sessions):
 BURST = 2000  # x 300 B: more than the 16 queued 16 KiB batches of comms/session.py
 BURSTER = """
 import sys, threading
-from comms.session import direct_callback, open_session, publisher
+from swarmevo.comms.session import direct_callback, open_session, publisher
 session = open_session("client", [sys.argv[1]], bounded_output=sys.argv[2] == "1")
 pub = publisher(session, "t/burst")
 fired = threading.Event()

@@ -19,9 +19,9 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from swarmevo.comms.session import open_session, publisher
+from swarmevo.shared import protocol as P
 
-from comms import protocol as P
-from comms.session import open_session, publisher
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from tests.helpers import (
@@ -62,7 +62,7 @@ def test_forged_robot_and_world_messages_change_nothing(tmp_path, security):
             with pytest.raises(zenoh.ZError):  # no credential: not even a session
                 open_session("client", [endpoint]).close()
             copies = []
-            for module, ids in (("robot", "0-2"), ("comms.broker_node", None)):
+            for module, ids in (("swarmevo.robot", "0-2"), ("swarmevo.comms.broker_node", None)):
                 pid, args = node_process(out, module, ids)
                 wait_for(lambda pid=pid: connected(pid, endpoint), 60, f"{module} to join")
                 copies.append(subprocess.Popen(args, stdout=subprocess.PIPE,

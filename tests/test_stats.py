@@ -4,8 +4,7 @@ import itertools
 
 import pytest
 from scipy.stats import PermutationMethod, mannwhitneyu
-
-from analysis.offline.stats import (
+from swarmevo.analysis.offline.stats import (
     PERMUTATION_RESAMPLES,
     PERMUTATION_SEED,
     a12,

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from swarmevo.comms.session import free_port, open_session
 
-from comms.session import free_port, open_session
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 

@@ -14,8 +14,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from swarmevo.analysis.live import rrd_writer as R
 
-from analysis.live import rrd_writer as R
 from swarmevo import view, viewer_page
 from tests.helpers import wait_for
 

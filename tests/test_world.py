@@ -2,11 +2,10 @@ import math
 
 import numpy as np
 import pytest
-
-from comms.tasks import FORAGING, NAVIGATION
-from world import arena, sensors
-from world.config import WorldConfig
-from world.core import World
+from swarmevo.shared.tasks import FORAGING, NAVIGATION
+from swarmevo.world import arena, sensors
+from swarmevo.world.config import WorldConfig
+from swarmevo.world.core import World
 
 
 def reference_readings(positions, angles, food, walls, r, rf, rng_, with_food, n_rays=8,
@@ -161,7 +160,7 @@ def test_the_respawn_buffer_size_changes_nothing(monkeypatch, rng):
     """Food is put back with uniforms from a look-ahead buffer of the world's generator
     (world/update.py); a buffer of two (refilled before every attempt, as if each attempt drew
     rng.random(2)) and the default one give the same food, through many refills mid-tick."""
-    import world.core
+    import swarmevo.world.core
 
     def run():
         cfg = WorldConfig(width=300, height=200, food=60)
@@ -172,7 +171,7 @@ def test_the_respawn_buffer_size_changes_nothing(monkeypatch, rng):
         return world.food.copy(), world.collected_total
 
     default = run()
-    monkeypatch.setattr(world.core, "UNIFORMS", 2)
+    monkeypatch.setattr(swarmevo.world.core, "UNIFORMS", 2)
     food, taken = run()
     assert taken == default[1] > 30
     assert np.array_equal(food, default[0])

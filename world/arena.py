@@ -3,9 +3,8 @@
 import math
 
 import numpy as np
-
-from comms.jit import kernel
-from world.config import WorldConfig
+from swarmevo.shared.jit import kernel
+from swarmevo.world.config import WorldConfig
 
 # Interior walls as fractions of (width, height): x0, y0, x1, y1.
 INTERIOR_WALLS = np.array(

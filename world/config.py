@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass, field
 
-from comms.tasks import RAY_LAYOUTS
+from swarmevo.shared.tasks import RAY_LAYOUTS
 
 MOTORS = ("signed", "forward")
 """How the body actuates the commanded v_t: "signed" (the article's robot: v_t in [-1, 1], it

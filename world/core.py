@@ -4,12 +4,11 @@ import math
 
 import numpy as np
 import pymunk
-
-from comms import jit
-from comms.tasks import Task, ray_angles
-from world import arena, sensors, update
-from world.bodies import Bodies
-from world.config import WorldConfig
+from swarmevo.shared import jit
+from swarmevo.shared.tasks import Task, ray_angles
+from swarmevo.world import arena, sensors, update
+from swarmevo.world.bodies import Bodies
+from swarmevo.world.config import WorldConfig
 
 UNIFORMS = 512
 """Uniforms drawn from the world's generator at a time for respawning food (world/update.py)."""
@@ -21,7 +20,7 @@ class World:
     After construction and after every `step`, these arrays hold the current tick's state
     (they are updated in place; copy what you keep):
     positions (N, 2), angles (N,), readings (N, S + 2) = each robot's row as SENSE carries it
-    (comms/tasks.py), whose views are sensors (N, S: the task's sensor groups, each in its
+    (shared/tasks.py), whose views are sensors (N, S: the task's sensor groups, each in its
     columns, `groups`) and odometry (N, 2) = achieved (v_t, v_r) of the last step, normalised
     and clipped to [-1, 1]; collected (N,) food items taken in the last step, food (F, 2).
     Move a robot only with `place` (the world keeps each heading's unit vector, `heading`
@@ -64,7 +63,7 @@ class World:
         self._ray_cos = np.cos(angles)
         self._ray_sin = np.sin(angles)
         self.groups = task.groups
-        """The task's sensor groups, each with its offset in a readings row (comms/tasks.py)."""
+        """The task's sensor groups, each with its offset in a readings row (shared/tasks.py)."""
         self._kernels, self._offsets = sensors.group_addresses(task)
         self._dirs = np.zeros((n_robots, len(angles), 2))
         self._wall = np.zeros((n_robots, len(angles)))

@@ -14,14 +14,14 @@ from typing import Any, Protocol
 
 import numpy as np
 import zenoh
-
-from comms import access, auth, faults, random_streams, runfile, tasks
-from comms import protocol as P
-from comms.account import Account
-from comms.runconfig import RunConfig
-from comms.session import Mailbox, is_put, publisher
-from world.config import WorldConfig
-from world.core import World
+from swarmevo.comms import access, auth, runfile
+from swarmevo.comms.account import Account
+from swarmevo.comms.session import Mailbox, is_put, publisher
+from swarmevo.shared import faults, random_streams, tasks
+from swarmevo.shared import protocol as P
+from swarmevo.shared.runconfig import RunConfig
+from swarmevo.world.config import WorldConfig
+from swarmevo.world.core import World
 
 PROGRESS_EVERY_S = 0.25
 _ACT_FLAGS = P.LISTENING | P.BROADCAST_SENT | P.GENERATION_DONE
@@ -56,7 +56,7 @@ class WorldNode:
         self.deaths = [0] * self.n
         self.lives = [faults.lives(run, i) for i in range(self.n)] if run.crash_rate > 0 else None
         self.returns: dict[int, list[int]] = {}
-        """tick -> the robots whose scheduled next life starts then (comms/faults.py)."""
+        """tick -> the robots whose scheduled next life starts then (shared/faults.py)."""
         for i, robot_lives in enumerate(self.lives or ()):
             for life in robot_lives[1:]:
                 self.returns.setdefault(life.start, []).append(i)
@@ -319,7 +319,7 @@ class WorldNode:
         self.end_pub.put(P.encode_json(P.Kind.END, self.steps, result))
 
 
-def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m world",
+def serve(argv: list[str] | None, make_guests=None, prog: str = "python -m swarmevo.world",
           description: str = "The world node.") -> int:
     """Entry point shared with the launcher's world-plus-broker host."""
     parser = runfile.node_parser(prog, description)

@@ -1,11 +1,11 @@
 """The sensor model and the other per-tick spatial kernels, compiled with numba.
 
-A robot's readings are its task's sensor groups (comms.tasks.Task.groups), each filled by its
+A robot's readings are its task's sensor groups (shared.tasks.Task.groups), each filled by its
 kernel, a function of the SENSING arguments that `sense` calls by address once it has found every
 robot's rays and their first walls: obstacle_rays (walls and other robots) and food_rays (food
 items) here. Rays start at the robot's centre; a ray's reading is the distance from the robot's
 rim to the first hit, divided by the sensor range (1.0 = nothing in range, 0.0 = touching). Ray
-k points at heading + the k-th angle of the world's ray layout (comms.tasks.RAY_LAYOUTS). Walls
+k points at heading + the k-th angle of the world's ray layout (shared.tasks.RAY_LAYOUTS). Walls
 are zero-thickness segments, robots and food items discs. Candidate discs come from a uniform
 grid whose cell is at least the sensing reach, so a robot looks at its 3 x 3 neighbourhood only;
 candidate walls from the same grid (bin_walls: the walls that can be within reach of some point
@@ -24,12 +24,11 @@ from collections.abc import Callable
 import numpy as np
 from numba import types
 from numba.core.dispatcher import Dispatcher
-
-from comms import jit
-from comms.jit import kernel
-from comms.tasks import SensorGroup, Task
-from world import arena
-from world.arena import point_segment_distance
+from swarmevo.shared import jit
+from swarmevo.shared.jit import kernel
+from swarmevo.shared.tasks import SensorGroup, Task
+from swarmevo.world import arena
+from swarmevo.world.arena import point_segment_distance
 
 
 @kernel
@@ -149,7 +148,7 @@ SENSING = (
     ("out", types.float64[:, ::1]),
     ("offset", types.int64),
 )
-"""A sensor group's kernel (comms.tasks.SensorGroup) is a function of these arguments, in this
+"""A sensor group's kernel (shared.tasks.SensorGroup) is a function of these arguments, in this
 order and named so, that fills columns offset.. of out (N, S + 2), one row per robot: positions
 (N, 2), heading (N, 2) = (cos, sin) of each angle, dirs (N, R, 2) the unit vector of each robot's
 ray k (the world's ray layout), wall (N, R) the distance from the centre along each ray to its
@@ -301,7 +300,7 @@ its compiled code by address)."""
 
 def group_kernel(group: SensorGroup) -> Callable:
     """The compiled kernel of `group`: its "module:function" imported (a plain Python function
-    compiled with comms.jit.kernel), checked to take the SENSING arguments by name."""
+    compiled with shared.jit.kernel), checked to take the SENSING arguments by name."""
     found = _KERNELS.get(group.kernel)
     if found is not None:
         return found

@@ -8,11 +8,10 @@ is placed, so the attempts see the same doubles, in the same order, as two rng.r
 """
 
 import numpy as np
-
-from comms.jit import kernel
-from world import arena, sensors
-from world.arena import try_spot
-from world.sensors import collect_food, read_poses, sense
+from swarmevo.shared.jit import kernel
+from swarmevo.world import arena, sensors
+from swarmevo.world.arena import try_spot
+from swarmevo.world.sensors import collect_food, read_poses, sense
 
 DONE, REFILL, CROWDED = 0, 1, 2
 """update's results: finished; the uniforms ran out (refill the buffer, set the cursor to 0 and

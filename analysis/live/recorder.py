@@ -17,14 +17,21 @@ from typing import Any
 
 import numpy as np
 import zenoh
-
-from analysis.rundir import RECORDS, SUMMARY, GenerationsWriter, RunDirectory, SwarmFitness, account_failure
-from comms import auth, runfile, tasks
-from comms import protocol as P
-from comms.account import Account
-from comms.generation import GenerationRecord
-from comms.runconfig import RunConfig
-from comms.session import Mailbox, is_put, router_lost
+from swarmevo.analysis.rundir import (
+    RECORDS,
+    SUMMARY,
+    GenerationsWriter,
+    RunDirectory,
+    SwarmFitness,
+    account_failure,
+)
+from swarmevo.comms import auth, runfile
+from swarmevo.comms.account import Account
+from swarmevo.comms.session import Mailbox, is_put, router_lost
+from swarmevo.shared import protocol as P
+from swarmevo.shared import tasks
+from swarmevo.shared.generation import GenerationRecord
+from swarmevo.shared.runconfig import RunConfig
 
 STATS_WAIT_S = P.STATS_WAIT_S
 """How long after END the recorder waits for the STATS of every node alive at END (§8 step 9)."""
@@ -306,7 +313,7 @@ class RecorderNode:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = runfile.node_parser("python -m analysis.live.recorder", "The recorder node.")
+    p = runfile.node_parser("python -m swarmevo.analysis.live.recorder", "The recorder node.")
     p.add_argument("--out", type=Path, required=True, help="the run directory")
     p.add_argument("--write-summary", action="store_true",
                    help=f"for a run without the launcher: write its {SUMMARY} (failure.json "
@@ -321,8 +328,8 @@ def main(argv: list[str] | None = None) -> int:
         observer = None
         run, world = config["run"], config["world"]
         if run.record:
-            from analysis.live.rrd_writer import open_recording
-            from world.arena import walls
+            from swarmevo.analysis.live.rrd_writer import open_recording
+            from swarmevo.world.arena import walls
 
             observer = open_recording(run, world, args.config.read_text(), walls(world), args.out)
         node = RecorderNode(session, keys, run, mailbox, args.out, observer,

@@ -33,7 +33,7 @@ widths come from one ``Style`` per class (``classes()``, also the annotation con
   arrow stops halfway and is drawn above the delivered ones, so a pair with both
   outcomes in one window shows both. Arrows lie under the robots, so one never hides a robot it passes.
 - ``arena/rays/<group>`` (only with ``record_rays``), e.g. ``arena/rays/obstacle`` and ``.../food``:
-  for each sensor group of the task drawn as rays (comms.tasks.SensorGroup.ray_rgba), its columns of
+  for each sensor group of the task drawn as rays (shared.tasks.SensorGroup.ray_rgba), its columns of
   the readings (``Task.groups``) as rays from the robot's rim to the sensed distance (activation x
   sensor range), in the group's colour.
 - ``fitness/swarm``: F_s per generation; ``fitness/robots``: lower quartile, median and
@@ -59,12 +59,11 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
-
-from analysis.rundir import RECORDING
-from comms import tasks
-from comms.runconfig import RunConfig
-from comms.tasks import SensorGroup, Task, ray_angles
-from world.config import WorldConfig
+from swarmevo.analysis.rundir import RECORDING
+from swarmevo.shared import tasks
+from swarmevo.shared.runconfig import RunConfig
+from swarmevo.shared.tasks import SensorGroup, Task, ray_angles
+from swarmevo.world.config import WorldConfig
 
 log = logging.getLogger(__name__)
 
@@ -842,7 +841,7 @@ class _Arrows:
 
 
 def open_recording(run, world, config_toml: str, walls, out: Path) -> Recording:
-    """A Recording of the run with these run and world config sections (comms.runconfig.RunConfig,
+    """A Recording of the run with these run and world config sections (shared.runconfig.RunConfig,
     world.config.WorldConfig) into out/recording.rrd."""
     return Recording(Path(out) / RECORDING, config_toml=config_toml, walls=walls,
                      robot_radius=world.robot_radius, food_radius=world.food_radius,

@@ -19,11 +19,10 @@ from pathlib import Path
 from typing import NamedTuple
 
 from rerun.chunk import RrdReader
-
-from analysis import rundir
-from analysis.live.rrd_writer import TICK
-from comms import generation
-from comms.runconfig import ConfigError, RunConfig
+from swarmevo.analysis import rundir
+from swarmevo.analysis.live.rrd_writer import TICK
+from swarmevo.shared import generation
+from swarmevo.shared.runconfig import ConfigError, RunConfig
 
 LIVES = "incarnation"
 """The last column of generations.csv in a run that restarts robots (rundir.GenerationsWriter)."""
@@ -73,12 +72,12 @@ def check_run(run_dir: Path, rerun: Path | None) -> list[Finding]:
 
 
 def generations_finding(path: Path, robots: int | None) -> tuple[Finding, list[tuple[int, int]] | None]:
-    """generations.csv: it parses, has the columns of comms/generation.py (+ incarnation), and each
+    """generations.csv: it parses, has the columns of shared/generation.py (+ incarnation), and each
     robot's generations are consecutive (rundir.SwarmFitness's rule); with the (robot, generation) of its
     rows, None if it is damaged. ``robots``: the run's number of robots, if known."""
     columns = generation.COLUMNS
     header, rows, problem = _csv(path, (columns, columns + (LIVES,)),
-                                 f"comms/generation.py's COLUMNS (+ {LIVES})")
+                                 f"shared/generation.py's COLUMNS (+ {LIVES})")
     if problem is None:
         problem = _series_problem(header, rows, robots)
     if problem is not None:
@@ -92,7 +91,7 @@ def generations_finding(path: Path, robots: int | None) -> tuple[Finding, list[t
 def pools_finding(path: Path, pairs: list[tuple[int, int]] | None) -> Finding:
     """pools.csv: it parses, and its (robot, generation) pairs are those of generations.csv's rows
     (``pairs``; None: not compared, generations.csv is damaged)."""
-    header, rows, problem = _csv(path, (generation.POOL_COLUMNS,), "comms/generation.py's POOL_COLUMNS")
+    header, rows, problem = _csv(path, (generation.POOL_COLUMNS,), "shared/generation.py's POOL_COLUMNS")
     if problem is not None:
         return Finding(path.name, problem)
     if pairs is None:

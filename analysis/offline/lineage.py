@@ -1,6 +1,6 @@
 """Selection from lineage: the Price decomposition of each cohort's change, per run.
 
-The contract (generations.csv and pools.csv as comms/generation.py describes their fields):
+The contract (generations.csv and pools.csv as shared/generation.py describes their fields):
 
 - An individual i is one (robot, generation) row of a run's generations.csv; cohort g is every
   row with generation == g (one per robot). Row (r, g) names, as (parent, parent_generation),
@@ -45,10 +45,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from analysis.offline.measures import window_start
-from analysis.rundir import GENERATIONS, POOLS, read_columns
-from comms import generation
+from swarmevo.analysis.offline.measures import window_start
+from swarmevo.analysis.rundir import GENERATIONS, POOLS, read_columns
+from swarmevo.shared import generation
 
 LINEAGE_COLUMNS = ("robot", "generation", "fitness", "parent", "parent_generation")
 """The generations.csv columns a lineage needs; without them a run has none."""

@@ -1,7 +1,7 @@
 """Selection pressure as the operators promise it and as a run realised it.
 
 A robot selects among its local population: the genomes it heard plus its own (generations.csv's
-`heard` = n). An operator's rank law (robot.selection: P(the i-th fittest of n distinct entries is
+`heard` = n). An operator's rank law (shared.selection: P(the i-th fittest of n distinct entries is
 chosen)) gives, for each n, the probability of choosing the best entry and the expected
 normalised rank of the chosen entry, (i - 1) / (n - 1): 0 is the best, 1 the worst, 1/2 what
 chance gives. A run's records say what happened: `chosen_rank` is 1 + the number of entries
@@ -19,10 +19,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from analysis.rundir import read_columns
-from robot import selection
-from robot.config import RobotConfig
+from swarmevo.analysis.rundir import read_columns
+from swarmevo.robot.config import RobotConfig
+from swarmevo.shared import selection
 
 COLUMNS = ("robot", "generation", "parent", "heard", "chosen_rank")
 

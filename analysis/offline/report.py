@@ -20,10 +20,9 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
-
-from analysis.offline import figures, lineage, pressure
-from analysis.offline.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
-from analysis.offline.stats import (
+from swarmevo.analysis.offline import figures, lineage, pressure
+from swarmevo.analysis.offline.measures import MEASURES, TARGET_FRACTION, WINDOW_PERCENT, run_measures, target
+from swarmevo.analysis.offline.stats import (
     ALPHA,
     EXACT_MAX,
     LEVEL_MEASURES,
@@ -33,11 +32,10 @@ from analysis.offline.stats import (
     compare_levels,
     compare_selections,
 )
-from analysis.rundir import RunDirectory
-from comms import tasks
-from comms.runconfig import NEUTRAL_KEYS
-from robot import selection
-from robot.config import RobotConfig
+from swarmevo.analysis.rundir import RunDirectory
+from swarmevo.robot.config import RobotConfig
+from swarmevo.shared import selection, tasks
+from swarmevo.shared.runconfig import NEUTRAL_KEYS
 
 BASE_KEYS = {"task": "run.task", "robots": "run.robots", "steps": "run.steps", "loss": "comms.loss"}
 """The columns every condition has, and the config keys they come from."""

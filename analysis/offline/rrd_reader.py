@@ -18,8 +18,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 from rerun.chunk import RrdReader
-
-from analysis.live import rrd_writer as R
+from swarmevo.analysis.live import rrd_writer as R
 
 
 @dataclass

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from comms import tasks
+from swarmevo.shared import tasks
 
 MODES = ("inline", "distributed")
 CLOCKS = ("lockstep", "realtime")
@@ -35,10 +35,10 @@ class RunConfig:
     """What to run: mode, task, selection method, swarm size, length and seed; and, for the
     distributed mode, the clock, the lockstep deadline, robots per process and the broker's host.
 
-    `selection` names a method of robot.selection's registry, which this module cannot see: the
+    `selection` names a method of shared.selection's registry, which this module cannot see: the
     one validator (comms.runfile.config_from_dict) checks it, for the CLI and, before it joins,
     every node.
-    crash_rate, crash_downtime, crash_restart: scheduled robot crashes (comms/faults.py): each
+    crash_rate, crash_downtime, crash_restart: scheduled robot crashes (shared/faults.py): each
     live robot fails with probability crash_rate a tick; with crash_restart it comes back
     crash_downtime ticks later as a new life with a fresh random genome, else it stays down.
     `plugins` names modules (comma-separated) that every process of the run imports before it
@@ -47,7 +47,7 @@ class RunConfig:
 
     mode: str = field(default="distributed", metadata={"choices": MODES})
     task: str = field(default="foraging", metadata={"choices": lambda: tuple(tasks.TASKS)})
-    selection: str = "best"  # a name in robot.selection's registry: checked where it is known
+    selection: str = "best"  # a name in shared.selection's registry: checked where it is known
     robots: int = field(default=50, metadata={"min": 1, "max": 65_535})
     steps: int = field(default=22_000, metadata={"min": 1, "max": 2**32 - 2})
     seed: int = field(default=0, metadata={"min": 0, "max": 2**63 - 1})
@@ -82,7 +82,7 @@ class RunConfig:
 
     @property
     def lives(self) -> bool:
-        """Whether a robot can live more than one life (restarts; comms/faults.py), so that
+        """Whether a robot can live more than one life (restarts; shared/faults.py), so that
         generations.csv names each row's life (`incarnation`)."""
         return self.restart_robots or (self.crash_rate > 0 and self.crash_restart)
 

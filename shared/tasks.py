@@ -103,11 +103,11 @@ def register_group(group: SensorGroup) -> SensorGroup:
     return group
 
 
-OBSTACLE = register_group(SensorGroup("obstacle", N_RAYS, "world.sensors:obstacle_rays",
+OBSTACLE = register_group(SensorGroup("obstacle", N_RAYS, "swarmevo.world.sensors:obstacle_rays",
                                       ray_rgba=0xA0A0A080))
 """Obstacle rays: walls and other robots. Every task reads it first (the behaviour record's
 min_obstacle reads its columns, robot/behaviour.py)."""
-FOOD = register_group(SensorGroup("food", N_RAYS, "world.sensors:food_rays", food=True,
+FOOD = register_group(SensorGroup("food", N_RAYS, "swarmevo.world.sensors:food_rays", food=True,
                                   ray_rgba=0x2CA02C80))
 """Food rays: food items (through robots, and through walls unless
 world.food_rays_through_walls is false)."""

@@ -20,9 +20,8 @@ from functools import partial
 from math import comb
 
 import numpy as np
-
-from comms.runconfig import ConfigError
-from robot.config import RobotConfig
+from swarmevo.robot.config import RobotConfig
+from swarmevo.shared.runconfig import ConfigError
 
 Selection = Callable[[np.ndarray, np.random.Generator], int]
 

@@ -1,7 +1,7 @@
 """Random streams of a run, all derived from the one run seed (part of the run contract).
 
 world: SeedSequence(seed, spawn_key=(0,)), broker: (1,), robot i: (2, i); robot i restarted as
-incarnation k > 0: (3, i, k); robot i's crash schedule (comms/faults.py): (4, i). A robot
+incarnation k > 0: (3, i, k); robot i's crash schedule (shared/faults.py): (4, i). A robot
 process on any host derives its own generator from the run seed, its id and its incarnation
 alone.
 """

@@ -1,7 +1,7 @@
 """The generation record: one finished generation of one robot, the one definition of its fields.
 
 Both modes write it to generations.csv (one column per field, in this order), TELEMETRY carries it
-(comms/protocol.py derives its layout from these fields by name), and analysis reads it by column
+(shared/protocol.py derives its layout from these fields by name), and analysis reads it by column
 name. Each field's meaning is written here, once; docs/science.md says how to read them.
 
 Identity and timing

@@ -22,9 +22,8 @@ from enum import IntEnum
 from typing import Any, NamedTuple
 
 import numpy as np
-
-from comms import generation, tasks
-from comms.generation import GenerationRecord, PoolEntry
+from swarmevo.shared import generation, tasks
+from swarmevo.shared.generation import GenerationRecord, PoolEntry
 
 VERSION = 2
 STATS_WAIT_S = 5.0
@@ -64,7 +63,7 @@ BROKER_UP = 32     # the world sees a broker: a robot listening at t - 1 waits f
 
 def n_sensors(task: str) -> int:
     """Sensor readings per robot in SENSE for the task named `task`: the columns of its sensor
-    groups, in the task's order (comms/tasks.py, Task.groups)."""
+    groups, in the task's order (shared/tasks.py, Task.groups)."""
     return tasks.task(task).n_sensors
 
 
@@ -207,7 +206,7 @@ TELEMETRY_LAYOUT = _message(*((name, "f8" if kind is float else "u4")
                              ("pad", "u4"))
 """TELEMETRY's fixed part: the generation record's columns by name, then the sender's incarnation
 and a zero pad (so the pool's f64s stay 8-aligned); then `count` POOL_ENTRY rows, the genomes
-its robot heard (comms/generation.py)."""
+its robot heard (shared/generation.py)."""
 POOL_ENTRY = Layout(("sender", "u4"), ("generation", "u4"), ("fitness", "f8"))
 STATE_HEAD = Layout(("n_food", "u4"), ("reserved", "u4"))  # after the header
 MAX_GENES = 65535

@@ -13,8 +13,8 @@ and the world admits that one at its life's first tick.
 
 from typing import NamedTuple
 
-from comms import random_streams
-from comms.runconfig import RunConfig
+from swarmevo.shared import random_streams
+from swarmevo.shared.runconfig import RunConfig
 
 
 class Life(NamedTuple):
