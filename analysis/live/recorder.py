@@ -19,11 +19,11 @@ import numpy as np
 import zenoh
 from swarmevo.analysis.rundir import (
     RECORDS,
+    SUMMARY,
     GenerationsWriter,
+    RunDirectory,
     SwarmFitness,
     account_failure,
-    finish_run,
-    write_json_atomic,
 )
 from swarmevo.comms import auth, runfile
 from swarmevo.comms.account import Account
@@ -316,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     p = runfile.node_parser("python -m swarmevo.analysis.live.recorder", "The recorder node.")
     p.add_argument("--out", type=Path, required=True, help="the run directory")
     p.add_argument("--write-summary", action="store_true",
-                   help="for a run without the launcher: write its summary.json (failure.json "
+                   help=f"for a run without the launcher: write its {SUMMARY} (failure.json "
                         f"if the records are incomplete) yourself, instead of {RECORDS}")
     args: argparse.Namespace = p.parse_args(argv)
     config, keys, session = runfile.join(p, args)
@@ -359,11 +359,12 @@ def main(argv: list[str] | None = None) -> int:
                 break
         summary = node.summary(time.perf_counter() - start)
         node.close()
+        run_dir = RunDirectory(args.out)
         if args.write_summary:
-            finish_run(args.out, summary, "the records are incomplete" if not node.complete
-                       else account_failure(summary))
+            run_dir.finish(run, summary, "the records are incomplete"
+                           if not node.complete else account_failure(summary))
         else:
-            write_json_atomic(args.out / RECORDS, summary)
+            run_dir.write_records(summary)
         token.undeclare()
         return 0 if node.complete else 1
     finally:
