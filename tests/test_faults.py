@@ -36,14 +36,14 @@ def test_world_killed_every_other_node_exits_cleanly(tmp_path):
     log = open(tmp_path / "log.txt", "wb")
     procs = []
     try:
-        world = node("world", conf, endpoint, run_id, log, listen=True)
+        world = node("swarmevo.world", conf, endpoint, run_id, log, listen=True)
         procs.append(world)
         wait_for(lambda: listening(endpoint), 60, "the world's router")
         others = [node("swarmevo.analysis.live.recorder", conf, endpoint, run_id, log, "--out",
                        str(tmp_path / "run")),
                   node("swarmevo.comms.broker_node", conf, endpoint, run_id, log),
-                  node("robot", conf, endpoint, run_id, log, "--ids", "0-1"),
-                  node("robot", conf, endpoint, run_id, log, "--ids", "2-3")]
+                  node("swarmevo.robot", conf, endpoint, run_id, log, "--ids", "0-1"),
+                  node("swarmevo.robot", conf, endpoint, run_id, log, "--ids", "2-3")]
         procs += others
         csv = tmp_path / "run" / "generations.csv"
         wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 4, 60,
@@ -73,7 +73,7 @@ def test_a_node_whose_router_is_unreachable_exits_naming_the_endpoint(tmp_path):
     conf = tmp_path / "config.toml"
     conf.write_text(config_from_dict({"run": {"robots": 2}}).to_toml())
     nowhere = f"tcp/127.0.0.1:{free_port()}"
-    for module, extra in (("robot", ["--ids", "0-1"]), ("swarmevo.comms.broker_node", []),
+    for module, extra in (("swarmevo.robot", ["--ids", "0-1"]), ("swarmevo.comms.broker_node", []),
                           ("swarmevo.analysis.live.recorder", ["--out", str(tmp_path / "run")])):
         r = subprocess.run([sys.executable, "-m", module, "--config", str(conf), "--run-id", "x",
                             "--connect", nowhere, *extra], capture_output=True, text=True,

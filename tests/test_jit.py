@@ -40,7 +40,7 @@ def test_a_change_in_a_called_file_invalidates_the_cache(tmp_path):
 
 
 def test_numba_is_imported_without_scipy_linalg():
-    script = ("import sys; from swarmevo.comms import jit; from swarmevo.world import arena; "
+    script = ("import sys; from swarmevo.shared import jit; from swarmevo.world import arena; "
               "arena.point_segment_distance(0.0, 0.0, 1.0, 0.0, 1.0, 1.0); "
               "print('scipy.linalg' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", script], env=dict(os.environ, PYTHONPATH=str(ROOT)),
@@ -58,7 +58,7 @@ def test_a_kernel_called_by_address_runs_passes_its_exception_on_and_checks_the_
         import numpy as np
         from numba import types
 
-        from swarmevo.comms import jit
+        from swarmevo.shared import jit
         from swarmevo.shared.jit import kernel
 
         SIGNATURE = (types.float64[::1], types.int64)

@@ -165,7 +165,7 @@ def test_flip_rate_counts_sign_changes_between_consecutive_ticks():
     sums = np.zeros((1, behaviour.SLOTS))
     for v_r in (0.5, -0.5, -0.25, 0.75, 0.1):
         behaviour.observe(sums, [True], [[1.0] * 8 + [1.0, v_r]], 8, 8, 1.0, 0.1)
-    assert behaviour.describe(sums[0])[5] == 2 / 4
+    assert behaviour.describe(sums[0])["flip_rate"] == 2 / 4
 
 
 def test_pool_and_parent_generation_name_the_genome_selected():
