@@ -4,7 +4,6 @@ Skipped, with the reason, where network namespaces cannot be made."""
 
 import json
 import os
-import signal
 import subprocess
 import sys
 
@@ -14,7 +13,7 @@ from swarmevo.comms.session import free_port
 
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
-from tests.helpers import listening, wait_for
+from tests.helpers import listening, stop_processes, wait_for
 
 HOST, GUEST = "10.213.7.1", "10.213.7.2"
 
@@ -87,14 +86,7 @@ def test_robots_in_another_network_namespace_join_the_run(tmp_path, guest_host):
         wait_for(lambda: procs[1].poll() is not None, 120, "the recorder to finish")
         assert procs[1].returncode == 0, (tmp_path / "log.txt").read_text()[-2000:]
     finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+        stop_processes(procs)
         log.close()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["records_complete"] and summary["late"] == 0

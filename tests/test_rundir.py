@@ -3,8 +3,6 @@ the validator, one summary schema in both modes and one finish() that writes it.
 
 import ast
 import json
-import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -18,7 +16,7 @@ from swarmevo.shared.runconfig import ConfigError, RunConfig
 from swarmevo.config import config_from_dict
 from swarmevo.inline import run_inline
 from swarmevo.launcher import run_distributed
-from tests.helpers import listening, wait_for
+from tests.helpers import listening, stop_processes, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 OWNER = Path("analysis", "rundir.py")
@@ -168,18 +166,11 @@ def test_a_recorder_started_by_hand_writes_the_summary_in_the_one_schema(tmp_pat
         wait_for(lambda: listening(endpoint), 60, "the world's router")
         procs.append(start("swarmevo.analysis.live.recorder", "--connect", endpoint, "--out", str(out.path),
                            "--write-summary"))
-        procs.append(start("robot", "--connect", endpoint, "--ids", "0-3"))
+        procs.append(start("swarmevo.robot", "--connect", endpoint, "--ids", "0-3"))
         wait_for(lambda: procs[1].poll() is not None, 120, "the recorder to finish")
         assert procs[1].returncode == 0, (tmp_path / "log.txt").read_text()[-2000:]
     finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+        stop_processes(procs)
         log.close()
     summary = out.summary()
     assert set(summary) == rundir.COMMON_KEYS.keys() | rundir.DISTRIBUTED_KEYS.keys()
