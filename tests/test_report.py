@@ -164,3 +164,27 @@ def test_numeric_levels_are_reported_in_numeric_order(tmp_path):
     assert text.index("comms.range = 40\n") < text.index("comms.range = 160\n")
     assert [r["comms.range"] for r in read(root / "report" / "measures.csv")][::2] == [
         "40.0", "160.0"]
+
+
+def test_pools_and_pressure_are_tabled_against_a_varied_key(tmp_path):
+    """Range 40: of 4 rank selections, 2 alone (n = 1), 1 chose a fittest of 2, 1 the worse of 2;
+    range 80: none alone, both of 2 chose a fittest of 3. So P(n = 1) is 0.5 and 0, mean n 1.5
+    and 3, P(best) realised 0.5 and 1, E[rank] realised 0.5 and 0."""
+    root = tmp_path / "sweep"
+    # robot, generation, start, end, fitness, parent, heard, chosen_rank
+    at40 = [(0, 0, 0, 9, 1.0, 0, 1, 1), (1, 0, 0, 9, 1.0, 1, 1, 1),
+            (2, 0, 0, 9, 1.0, 3, 2, 1), (3, 0, 0, 9, 1.0, 3, 2, 2)]
+    at80 = [(0, 0, 0, 9, 1.0, 1, 3, 1), (1, 0, 0, 9, 1.0, 0, 3, 1)]
+    for i in range(2):
+        make_run(root, f"r40-{i}", [1.0 + i] * 5, "rank", seed=i, rows=at40 if i == 0 else (),
+                 extra={"comms.range": 40.0})
+        make_run(root, f"r80-{i}", [3.0 + i] * 5, "rank", seed=10 + i, rows=at80 if i == 0 else (),
+                 extra={"comms.range": 80.0})
+    report = analyze(root)
+    text = report.read_text()
+    assert "Pools, pressure and selection against `comms.range`, task foraging" in text
+    # selection, level, runs, n mean, n median [Q1, Q3], P(n = 1), P(best), E[rank], f_c, f_0, S, T
+    assert "| rank | 40 | 2 | 1.5 | 1.5 [1, 2] | 0.5 | 0.5 | 0.5 | 1.5 | 1.5 | — | — |" in text
+    assert "| rank | 80 | 2 | 3 | 3 [3, 3] | 0 | 1 | 0 | 3.5 | 3.5 | — | — |" in text
+    assert (report.parent / "figures" / "pools_against_comms.range_foraging.png").is_file()
+    assert read(report.parent / "pressure.csv")[0]["n_mean"] == "1.5"

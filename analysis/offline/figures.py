@@ -261,3 +261,35 @@ def selection_curves(
     fig.suptitle(_wrap(f"{title} (faint: per generation; bold: moving mean over {window})", 110))
     fig.tight_layout()
     _save(fig, path)
+
+
+@styled
+def pools_against(
+    points: Mapping[str, Mapping[str, Mapping[object, float]]], panels: Mapping[str, str],
+    path: Path, title: str, key: str,
+) -> None:
+    """One value per method and level against the levels of one config key, a panel per
+    quantity (`points[quantity][selection][level]`, `panels[quantity]` its label); numeric levels
+    on a logarithmic axis when they span more than a factor of 20, as sweeps of lengths and
+    periods do."""
+    shown = [q for q in panels if any(points[q].values())]
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.4 * len(shown), 4.0), squeeze=False)
+    for ax, quantity in zip(axes[0], shown, strict=True):
+        for selection, by_level in points[quantity].items():
+            levels = list(by_level)
+            if not levels:
+                continue
+            numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
+            x = np.array(levels, dtype=float) if numeric else np.arange(len(levels))
+            ax.plot(x, [by_level[v] for v in levels], marker="o", label=selection)
+            if not numeric:
+                ax.set_xticks(x, [str(v).lower() for v in levels])
+            elif x.min() > 0 and x.max() / x.min() > 20:
+                ax.set_xscale("log")
+        ax.set_title(panels[quantity])
+        ax.set_xlabel(key)
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize="small")
+    fig.suptitle(_wrap(title, 110))
+    fig.tight_layout()
+    _save(fig, path)

@@ -79,6 +79,7 @@ class Pressure:
         n, choosing = self.sizes, self.sizes > 1
         row: dict[str, object] = {
             "selections": int(n.size),
+            "n_mean": float(n.mean()) if n.size else float("nan"),
             "n_median": float(np.median(n)) if n.size else float("nan"),
             "n_q1": float(np.percentile(n, 25)) if n.size else float("nan"),
             "n_q3": float(np.percentile(n, 75)) if n.size else float("nan"),

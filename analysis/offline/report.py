@@ -47,7 +47,7 @@ TEST_COLUMNS = ("measure", "selection_a", "selection_b", "n_a", "n_b", "U", "A12
                 "p_method", "p_holm", "significant")
 LEVEL_COLUMNS = ("varied", "level_a", "level_b", "selection", "measure", "n_a", "n_b", "U", "A12",
                  "p_value", "p_method", "p_holm", "significant")
-PRESSURE_COLUMNS = ("selection", "selections", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
+PRESSURE_COLUMNS = ("selection", "selections", "n_mean", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
                     "own_chance", "best_promised", "best_realised", "rank_promised",
                     "rank_realised")
 SELECTION_COLUMNS = ("selection", *lineage.MEAN_COLUMNS)
@@ -526,10 +526,48 @@ def _level_table(tests: list[dict[str, object]], members: list[dict]) -> list[st
                    f"p < {ALPHA:g}"], rows)
 
 
-def _against_sections(rows, keys, varying, selections, figure_dir
+POOL_PANELS = {"n1_share": "P(n = 1)", "n_mean": "mean n",
+               "best_realised": "P(best) realised", "S": "S (fitness, per cohort)"}
+"""What the pools figure against a varied key shows, per method and level."""
+
+
+def _pools_by_level(key, levels, members, keys, pools) -> dict[str, dict[object, dict]]:
+    """Per method and level: its condition's pressure row with the lineage S and T beside it."""
+    out: dict[str, dict[object, dict]] = {}
+    for v in levels:
+        at = [r for r in members if r[key] == v]
+        condition = tuple(at[0][k] for k in keys)
+        for s, row in pools.get(condition, {}).items():
+            out.setdefault(s, {})[v] = row
+    return out
+
+
+def _pool_table(key, levels, members, by_level) -> list[str]:
+    """One row per method and level: runs, pools, pressure realised, f_c, f_0, and S and T (reach
+    f_t is left out: each level has its own target)."""
+    rows = []
+    for s, at in by_level.items():
+        for v in levels:
+            if v not in at:
+                continue
+            row, runs = at[v], [r for r in members if r["selection"] == s and r[key] == v]
+            rows.append([s, v, len(runs), row["n_mean"],
+                         f"{_fmt(row['n_median'])} [{_fmt(row['n_q1'])}, {_fmt(row['n_q3'])}]",
+                         row["n1_share"], row["best_realised"], row["rank_realised"],
+                         float(np.median([r["f_c"] for r in runs])),
+                         float(np.median([r["f_0"] for r in runs])),
+                         row.get("S", "—"), row.get("T", "—")])
+    return _table(["selection", key, "runs", "n mean", "n median [Q1, Q3]", "P(n = 1)", "P(best) realised",
+                   "E[rank] realised", "f_c median", "f_0 median", "S", "T"], rows)
+
+
+def _against_sections(rows, keys, varying, selections, figure_dir, pools
                       ) -> tuple[list[str], list[dict[str, object]]]:
     """For each key that varies: each measure against its levels, one line per method, and the
-    levels tested against each other, for every combination of the other condition columns."""
+    levels tested against each other, for every combination of the other condition columns;
+    then the pools, the pressure realised and the lineage S and T against the same levels.
+    `pools[condition][method]` is the condition's pressure row with S and T where lineage
+    records exist."""
     lines, level_tests = [], []
     for key in [k for k in keys[1:] if k in varying]:
         others = [k for k in keys if k != key]
@@ -557,9 +595,25 @@ def _against_sections(rows, keys, varying, selections, figure_dir
             ordered = sorted(members, key=lambda r: levels.index(r[key]))
             tests = compare_levels(ordered, key, keys, selections)
             level_tests += tests
+            by_level = _pools_by_level(key, levels, members, keys, pools)
+            pool_name = f"pools_against_{key}_{slug}.png"
+            figures.pools_against({panel: {s: {v: at[v][panel] for v in levels if v in at
+                                               and panel in at[v]}
+                                           for s, at in by_level.items()}
+                                   for panel in POOL_PANELS},
+                                  POOL_PANELS, figure_dir / pool_name, title, key)
             made.append([f"![measures against {key}: {title}](figures/{name})", "",
                          f"Levels of `{key}` against each other, {title}:", "",
-                         *_level_table(tests, members)])
+                         *_level_table(tests, members),
+                         f"Pools, pressure and selection against `{key}`, {title}: the local "
+                         "population size n (mean, median and quartiles) and P(n = 1) over every "
+                         "selection; P(best) and "
+                         "E[rank] as realised, over the selections with n > 1; f_c and f_0 "
+                         "medians over runs; S and T the lineage mean over cohorts (z = fitness; "
+                         "— where the runs have no lineage records).", "",
+                         *_pool_table(key, levels, members, by_level),
+                         f"![pools, pressure and selection against {key}: {title}]"
+                         f"(figures/{pool_name})", ""])
         if made:
             lines += [f"## Measures against `{key}`", "",
                       "Median and inter-quartile range over runs, per selection method and level. "
@@ -571,7 +625,8 @@ def _against_sections(rows, keys, varying, selections, figure_dir
     return lines, level_tests
 
 
-FIGURE_PREFIXES = ("fitness_", "measures_", "loss_", "pressure_", "against_", "selection_")
+FIGURE_PREFIXES = ("fitness_", "measures_", "loss_", "pressure_", "against_", "selection_",
+                   "pools_")
 
 
 def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> Path:
@@ -617,6 +672,7 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         [[_title(c.key, keys), len(c.runs), c.horizon, c.f_t / TARGET_FRACTION, c.f_t]
          for c in conditions])
     pressure_rows, selection_rows, behaviour_rows = [], [], []
+    pools: dict[tuple, dict[str, dict]] = {}
     for c, chosen in zip(conditions, selected, strict=True):
         labels = dict(zip(keys, c.key, strict=True))
         members = [r for r in rows if tuple(r[k] for k in keys) == c.key]
@@ -624,6 +680,11 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
         press = _pressures(c, _ordered([r.selection for r in c.runs], selection.names()))
         summaries = [{**labels, "selection": s, **p.summary(s, c.robot)} for s, p in press.items()]
         pressure_rows += summaries
+        pools[c.key] = {row["selection"]: {**row, **{k: v for k, v in
+                                                    lineage.shares(chosen.means.get(
+                                                        row["selection"], [])).items()
+                                                    if k in ("S", "T")}}
+                        for row in summaries}
         slug = _slug(c.key, keys, varying)
         names = _draw_condition(c, keys, members, condition_tests, press, figure_dir, slug)
         names += _draw_selection(chosen, _title(c.key, keys), figure_dir, slug)
@@ -634,7 +695,8 @@ def analyze(root: Path, out: Path | None = None, horizon: int | None = None) -> 
                            for s, runs in chosen.behaviour.items() for path, b in runs
                            for d, (first, last) in b.items()]
         lines += _condition_section(c, keys, members, condition_tests, summaries, chosen, names)
-    against, level_tests = _against_sections(rows, keys, varying, selections, figure_dir)
+    against, level_tests = _against_sections(rows, keys, varying, selections, figure_dir,
+                                              pools)
     lines += against
     _write_csv(out / "measures.csv", (*keys, *RUN_COLUMNS), rows)
     _write_csv(out / "tests.csv", (*keys, *TEST_COLUMNS), tests)
