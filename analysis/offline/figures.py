@@ -151,6 +151,23 @@ def _brackets(ax, selections: list[str], data: list[np.ndarray], pairs) -> None:
     ax.set_ylim(top=top + (len(pairs) + 1) * step)
 
 
+LOG_SPAN = 20
+"""Numeric levels spanning more than this factor (burst lengths, periods) are drawn on a
+logarithmic axis."""
+
+
+def _levels_axis(ax, levels: Sequence[object]) -> np.ndarray:
+    """x positions of a varied key's levels: numeric levels on a numeric axis (logarithmic when
+    they span more than LOG_SPAN), others (names, booleans) evenly in their given order."""
+    numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
+    x = np.array(levels, dtype=float) if numeric else np.arange(len(levels), dtype=float)
+    if not numeric:
+        ax.set_xticks(x, [str(v).lower() for v in levels])
+    elif x.min() > 0 and x.max() / x.min() > LOG_SPAN:
+        ax.set_xscale("log")
+    return x
+
+
 @styled
 def measures_against(
     points: Mapping[str, Mapping[str, Mapping[object, Sequence[float]]]], path: Path, title: str,
@@ -159,21 +176,18 @@ def measures_against(
     """Each measure against the levels of one config key, one line per selection method: the
     median over runs with the inter-quartile range as error bars, a panel per measure.
 
-    `points[measure][selection][level]` are the runs' values at that level; numeric levels are
-    placed on a numeric axis, others (names, booleans) evenly in their given order.
+    `points[measure][selection][level]` are the runs' values at that level, placed by
+    _levels_axis.
     """
     measures = list(points)
     fig, axes = plt.subplots(1, len(measures), figsize=(3.4 * len(measures), 4.0), squeeze=False)
     for ax, measure in zip(axes[0], measures, strict=True):
         for selection, by_level in points[measure].items():
             levels = list(by_level)
-            numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
-            x = np.array(levels, dtype=float) if numeric else np.arange(len(levels))
+            x = _levels_axis(ax, levels)
             q1, median, q3 = np.array([np.percentile(by_level[v], [25, 50, 75]) for v in levels]).T
             ax.errorbar(x, median, yerr=[median - q1, q3 - median], marker="o", capsize=3,
                         label=selection)
-            if not numeric:
-                ax.set_xticks(x, [str(v).lower() for v in levels])
         ax.set_title(measure)
         ax.set_xlabel(key)
         ax.grid(alpha=0.3)
@@ -269,9 +283,8 @@ def pools_against(
     path: Path, title: str, key: str,
 ) -> None:
     """One value per method and level against the levels of one config key, a panel per
-    quantity (`points[quantity][selection][level]`, `panels[quantity]` its label); numeric levels
-    on a logarithmic axis when they span more than a factor of 20, as sweeps of lengths and
-    periods do."""
+    quantity (`points[quantity][selection][level]`, `panels[quantity]` its label), the levels
+    placed as in measures_against."""
     shown = [q for q in panels if any(points[q].values())]
     fig, axes = plt.subplots(1, len(shown), figsize=(3.4 * len(shown), 4.0), squeeze=False)
     for ax, quantity in zip(axes[0], shown, strict=True):
@@ -279,13 +292,8 @@ def pools_against(
             levels = list(by_level)
             if not levels:
                 continue
-            numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in levels)
-            x = np.array(levels, dtype=float) if numeric else np.arange(len(levels))
-            ax.plot(x, [by_level[v] for v in levels], marker="o", label=selection)
-            if not numeric:
-                ax.set_xticks(x, [str(v).lower() for v in levels])
-            elif x.min() > 0 and x.max() / x.min() > 20:
-                ax.set_xscale("log")
+            ax.plot(_levels_axis(ax, levels), [by_level[v] for v in levels], marker="o",
+                    label=selection)
         ax.set_title(panels[quantity])
         ax.set_xlabel(key)
         ax.grid(alpha=0.3)
