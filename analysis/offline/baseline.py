@@ -1,6 +1,6 @@
 """Each level of a sweep against a baseline: per task, method and level, f_c and f_b of the level's
-runs against those of the baseline's runs of the same task and method (two-sided Mann-Whitney,
-stats.mann_whitney, and A12), from two measures.csv files written by `swarmevo analyze`.
+runs against those of the baseline's runs of the same task and method (two-sided Mann-Whitney
+and A12, stats.pairwise_tests), from two measures.csv files written by `swarmevo analyze`.
 
 A sweep that varies one key away from the study's settings (burst loss at mean loss 0.5, say)
 has no level at the study's own settings; its baseline is another analysis that has them (the
@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from swarmevo.analysis.offline.stats import ALPHA, LEVEL_MEASURES, a12, mann_whitney
+from swarmevo.analysis.offline.stats import ALPHA, LEVEL_MEASURES, pairwise_tests
 
 COLUMNS = ("task", "selection", "level", "measure", "n_baseline", "n_level", "median_baseline",
            "median_level", "A12", "U", "p_value", "p_method", "significant")
@@ -52,12 +52,11 @@ def compare(baseline: Sequence[dict], sweep: Sequence[dict], key: str, runs: int
             continue
         for m in measures:
             a, b = [float(r[m]) for r in at], [float(r[m]) for r in base]
-            u, p, how = mann_whitney(a, b)
+            (test,) = pairwise_tests({"level": a, "baseline": b}, alpha)
             out.append({"task": task, "selection": method, "level": level, "measure": m,
-                        "n_baseline": len(b), "n_level": len(a),
+                        "n_baseline": test["n_b"], "n_level": test["n_a"],
                         "median_baseline": float(np.median(b)), "median_level": float(np.median(a)),
-                        "A12": a12(a, b), "U": u, "p_value": p, "p_method": how,
-                        "significant": p < alpha})
+                        **{c: test[c] for c in ("A12", "U", "p_value", "p_method", "significant")}})
     return out
 
 

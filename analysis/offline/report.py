@@ -47,8 +47,8 @@ TEST_COLUMNS = ("measure", "selection_a", "selection_b", "n_a", "n_b", "U", "A12
                 "p_method", "p_holm", "significant")
 LEVEL_COLUMNS = ("varied", "level_a", "level_b", "selection", "measure", "n_a", "n_b", "U", "A12",
                  "p_value", "p_method", "p_holm", "significant")
-PRESSURE_COLUMNS = ("selection", "selections", "n_mean", "n_median", "n_q1", "n_q3", "n1_share", "own_kept",
-                    "own_chance", "best_promised", "best_realised", "rank_promised",
+PRESSURE_COLUMNS = ("selection", "selections", "n_mean", "n_median", "n_q1", "n_q3", "n1_share",
+                    "own_kept", "own_chance", "best_promised", "best_realised", "rank_promised",
                     "rank_realised")
 SELECTION_COLUMNS = ("selection", *lineage.MEAN_COLUMNS)
 BEHAVIOUR_COLUMNS = ("selection", "run", "descriptor", "first", "last")
@@ -557,8 +557,9 @@ def _pool_table(key, levels, members, by_level) -> list[str]:
                          float(np.median([r["f_c"] for r in runs])),
                          float(np.median([r["f_0"] for r in runs])),
                          row.get("S", "—"), row.get("T", "—")])
-    return _table(["selection", key, "runs", "n mean", "n median [Q1, Q3]", "P(n = 1)", "P(best) realised",
-                   "E[rank] realised", "f_c median", "f_0 median", "S", "T"], rows)
+    return _table(["selection", key, "runs", "n mean", "n median [Q1, Q3]", "P(n = 1)",
+                   "P(best) realised", "E[rank] realised", "f_c median", "f_0 median", "S", "T"],
+                  rows)
 
 
 def _against_sections(rows, keys, varying, selections, figure_dir, pools
