@@ -39,6 +39,38 @@ def parse_ids(text: str) -> list[int]:
     return sorted(ids)
 
 
+def receive(batch: RobotBatch, inboxes: list[P.Inbox]) -> None:
+    """The deliveries of some INBOX messages into the batch, in one call."""
+    inboxes = [m for m in inboxes if m.senders.size]
+    if inboxes:
+        batch.receive(
+            np.concatenate([np.full(m.senders.size, m.receiver, dtype=np.int64) for m in inboxes]),
+            np.concatenate([m.senders for m in inboxes]),
+            np.concatenate([m.generations for m in inboxes]),
+            np.concatenate([m.fitness for m in inboxes]),
+            np.concatenate([m.genomes for m in inboxes]))
+
+
+def warm(run: RunConfig, robot: RobotConfig, world: WorldConfig | None, rid: int) -> RobotBatch:
+    """Load (or compile) every kernel a compiled batch's tick calls, before a node's robots say
+    they are up, so that the world's clock waits for it: a kernel compiled during a lockstep
+    run makes the whole process miss the world's deadline (on a cold numba cache the main job
+    was late at its first tick and again at its first deliveries, and its records differed from
+    a warm run's). A throwaway batch of robot `rid` on a generator of its own steps one SENSE
+    and takes one INBOX through the node's own decoders and `receive`, so the kernels see the
+    run's types. Returns the throwaway batch."""
+    spare = RobotBatch([rid], run.task, run.selection, robot, [np.random.default_rng(0)],
+                       run.robots, compiled=True, world=world)
+    r = np.array([rid])
+    sense = P.Sense.decoder(spare.n_sensors)(P.encode_senses(
+        0, r, np.zeros(1, dtype=np.uint8), np.zeros(1, dtype=np.int64),
+        np.zeros((1, spare.n_sensors)), np.zeros((1, 2)))[0])
+    spare.step_rows(0, [sense.readings], [sense.collected])
+    receive(spare, [P.Inbox.decode(P.encode_inboxes(
+        0, r, r, r, np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((1, spare.n_genes)))[0])])
+    return spare
+
+
 class RobotNode:
     def __init__(self, session: zenoh.Session, keys: P.KeyExprs, run: RunConfig,
                  robot: RobotConfig, mailbox: Mailbox, ids: list[int], incarnation: int = 0,
@@ -88,6 +120,8 @@ class RobotNode:
             mailbox.subscribe_payload(session, keys.inbox(r), partial(self._on_inbox, i)))]
         self.subs += [mailbox.subscribe(session, keys.end, "end"),
                       mailbox.watch(session, keys.alive("world"), "alive-world")]
+        if self.batch.compiled:
+            warm(run, robot, world, ids[0])
         # Declared after the subscribers, so whoever sees a token can already reach the robot.
         self.tokens = [session.liveliness().declare_token(keys.alive("robot", r)) for r in ids]
         self.tokens.append(session.liveliness().declare_token(
@@ -182,15 +216,7 @@ class RobotNode:
             self._step(t, senses)
 
     def _receive(self, inboxes: list[P.Inbox]) -> None:
-        inboxes = [m for m in inboxes if m.senders.size]
-        if not inboxes:
-            return
-        self.batch.receive(
-            np.concatenate([np.full(m.senders.size, m.receiver, dtype=np.int64) for m in inboxes]),
-            np.concatenate([m.senders for m in inboxes]),
-            np.concatenate([m.generations for m in inboxes]),
-            np.concatenate([m.fitness for m in inboxes]),
-            np.concatenate([m.genomes for m in inboxes]))
+        receive(self.batch, inboxes)
 
     def _step(self, t: int, senses: list[P.Sense]) -> None:
         if self.crash_at is not None and t >= self.crash_at:
