@@ -4,7 +4,7 @@ Runs `swarmevo run` (the main job's defaults unless told otherwise; --no-record 
 pass) and, every --poll-s seconds while it runs, reads utime + stime of every thread of every
 process under it from /proc. Printed per process (its role from its module) and per thread
 name (zenoh's runtimes are app-N, tx-N, rx-N...; "python3" is the Python main thread and any
-thread Python started): CPU seconds, µs per tick of the run (summary.json's ticks), and the
+thread Python started): CPU seconds, µs per tick of the run (its summary's ticks), and the
 share of the run's wall time. The last poll before a process exits is what is counted, so up
 to --poll-s of each process's CPU may be missing; start-up (imports, numba's cache) is included.
 
@@ -15,7 +15,6 @@ to --poll-s of each process's CPU may be missing; start-up (imports, numba's cac
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -23,6 +22,10 @@ import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from swarmevo.analysis.rundir import RunDirectory  # noqa: E402
 
 CLK = os.sysconf("SC_CLK_TCK")
 
@@ -99,7 +102,7 @@ def main() -> int:
     if proc.returncode != 0:
         print(f"swarmevo run exited {proc.returncode}", file=sys.stderr)
         return 1
-    summary = json.loads((out / "summary.json").read_text())
+    summary = RunDirectory(out).summary()
     ticks = summary["ticks"]
     by_proc: dict[tuple[str, int], dict[str, float]] = defaultdict(lambda: defaultdict(float))
     for key, t in cpu.items():
