@@ -325,14 +325,19 @@ class Replay:
         self.timing = False
         self.subs = [
             session.declare_subscriber(self.keys.act("*"), direct_callback(self._on_act)),
+            session.declare_subscriber(self.keys.bundle("*", topic="act"),
+                                       direct_callback(self._on_acts)),
             session.declare_subscriber(self.keys.broadcast("*"),
                                        direct_callback(lambda s: self._count("broadcast"))),
+            session.declare_subscriber(self.keys.bundle("*", topic="broadcast"), direct_callback(
+                lambda s: self._count("broadcast", len(P.split_bundle(s.payload.to_bytes()))))),
             session.declare_subscriber(self.keys.telemetry("*"),
                                        direct_callback(lambda s: self._count("telemetry"))),
             session.declare_subscriber(f"{root}/bench/separate/*", direct_callback(self._done)),
             session.declare_subscriber(f"{root}/bench/joined", direct_callback(self._done)),
             session.liveliness().declare_subscriber(f"{root}/**", self._on_alive, history=True)]
         self.sense_pubs = [publisher(session, self.keys.sense(r)) for r in range(k)]
+        self.sense_bundle_pub = publisher(session, self.keys.bundle(0, k - 1, "sense"))
         self.inbox_pubs = [publisher(session, self.keys.inbox(r)) for r in range(k)]
         self.probe_pub = publisher(session, f"{root}/bench/probe")
         self.reset_pub = publisher(session, f"{root}/bench/reset")
@@ -341,7 +346,8 @@ class Replay:
     def close(self) -> None:
         for s in self.subs:
             s.undeclare()
-        for p in (*self.sense_pubs, *self.inbox_pubs, self.probe_pub, self.reset_pub,
+        for p in (*self.sense_pubs, self.sense_bundle_pub, *self.inbox_pubs, self.probe_pub,
+                  self.reset_pub,
                   self.end_pub):
             p.undeclare()
 
@@ -350,17 +356,25 @@ class Replay:
             (self.alive.add if is_put(sample.kind) else self.alive.discard)(str(sample.key_expr))
             self.cond.notify_all()
 
-    def _count(self, what: str) -> None:
-        self.arrived[what] += 1
+    def _count(self, what: str, n: int = 1) -> None:
+        self.arrived[what] += n
 
-    def _done(self, sample: Any) -> None:
+    def _done(self, sample: Any = None) -> None:
         with self.cond:
             self.pending -= 1
             if self.pending <= 0:
                 self.cond.notify_all()
 
+    def _on_acts(self, sample: Any) -> None:
+        """A bundling node's ACTs of a tick (docs/protocol.md §5, BUNDLE)."""
+        for entry in P.split_bundle(sample.payload.to_bytes()):
+            self._act(entry)
+
     def _on_act(self, sample: Any) -> None:
-        m = P.Act.decode(sample.payload.to_bytes())
+        self._act(sample.payload.to_bytes())
+
+    def _act(self, payload: bytes) -> None:
+        m = P.Act.decode(payload)
         self.arrived["act"] += 1
         self.world._act_flags[m.robot] = m.flags & self.act_flags
         if self.timing:
@@ -370,7 +384,7 @@ class Replay:
             w["broadcasts"] += bool(m.flags & P.BROADCAST_SENT)
             w["generations"] += bool(m.flags & P.GENERATION_DONE)
             w["acts_as_inline"] += bool((m.v_t, m.v_r) == tuple(self.trace.actions[m.tick, m.robot]))
-        self._done(sample)
+        self._done()
 
     def wait_alive(self, names: list[str]) -> None:
         with self.cond:
@@ -420,8 +434,11 @@ class Replay:
                                        tr.sensors[t, :self.k], tr.odometry[t, :self.k])
             with self.cond:
                 self.pending = self.k
-            for pub, payload in zip(self.sense_pubs, payloads, strict=True):
-                pub.put(payload)
+            if self.keys.alive("bundle", f"0-{self.k - 1}") in self.alive:  # as the world does
+                self.sense_bundle_pub.put(P.encode_bundle(t, payloads))
+            else:
+                for pub, payload in zip(self.sense_pubs, payloads, strict=True):
+                    pub.put(payload)
             self._wait(FIRST_TICK_S if t == 0 else TICK_S, f"ACT for every robot at tick {t}")
         self._inboxes(len(tr.actions) - 1)  # the node waits for its last INBOX after END
 

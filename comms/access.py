@@ -189,19 +189,24 @@ def permissions(keys: KeyExprs, user: str, robots: int, broker_in_world: bool = 
         first, last = ids[0], ids[-1]
         add("put", "ingress", *(k for r in ids for k in (keys.act(r), keys.broadcast(r),
                                                           keys.telemetry(r))),
+            keys.bundle(first, last, "act"), keys.bundle(first, last, "broadcast"),
             keys.stats("robots", f"{first}-{last}"))
         add("declare_subscriber", "ingress", *(k for r in ids for k in (keys.sense(r),
-                                                                          keys.inbox(r))), keys.end)
-        add("put", "egress", *(k for r in ids for k in (keys.sense(r), keys.inbox(r))), keys.end)
+                                                                          keys.inbox(r))),
+            keys.bundle(first, last, "sense"), keys.end)
+        add("put", "egress", *(k for r in ids for k in (keys.sense(r), keys.inbox(r))),
+            keys.bundle(first, last, "sense"), keys.end)
         add("liveliness_token", "ingress", *(keys.alive("robot", r) for r in ids),
-            keys.alive("robots", f"{first}-{last}"))
+            keys.alive("robots", f"{first}-{last}"), keys.alive("bundle", f"{first}-{last}"))
         watches(keys.alive("world"))
     elif user == "world":
-        add("put", "ingress", *(keys.sense(r) for r in everyone), keys.state, keys.end,
-            keys.progress, keys.stats("world", "world"))
+        add("put", "ingress", *(keys.sense(r) for r in everyone), keys.bundle("*", topic="sense"),
+            keys.state, keys.end, keys.progress, keys.stats("world", "world"))
         hears(*(keys.act(r) for r in everyone))
+        hears(keys.bundle("*", topic="act"))
         add("liveliness_token", "ingress", keys.alive("world"))
-        watches(keys.alive("robot", "*"), keys.alive("recorder"), keys.alive("broker"))
+        watches(keys.alive("robot", "*"), keys.alive("bundle", "*"), keys.alive("recorder"),
+                keys.alive("broker"))
         if broker_in_world:
             for (message, flow), exprs in permissions(keys, "broker", robots,
                                                       record=record).items():
@@ -210,6 +215,7 @@ def permissions(keys: KeyExprs, user: str, robots: int, broker_in_world: bool = 
         add("put", "ingress", *(keys.inbox(r) for r in everyone), keys.stats("broker", "broker"),
             *([keys.lost] if record else []))
         hears(keys.broadcast("*"), each=[keys.broadcast(r) for r in everyone])
+        hears(keys.bundle("*", topic="broadcast"))
         hears(keys.state, keys.end)
         add("liveliness_token", "ingress", keys.alive("broker"))
         watches(keys.alive("world"))

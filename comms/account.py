@@ -11,7 +11,8 @@ from typing import Any
 
 COUNTERS: dict[str, str] = {
     "sent": "payloads the node put, by key topic (sense, act, broadcast, inbox, telemetry, state, "
-            "lost); END, STATS, PROGRESS and liveliness tokens are not counted",
+            "lost; a BUNDLE's entries under theirs, and each BUNDLE once more under bundle); END, "
+            "STATS, PROGRESS and liveliness tokens are not counted",
     "received": "payloads that arrived on a key the node subscribes to, by key topic: every one, "
                 "on arrival, before any check, so malformed, foreign and rejected ones too",
     "malformed": "a received payload that does not decode: it breaks the version rule (§3) or "

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from swarmevo.comms import auth, runfile
+from swarmevo.comms import auth, bundle, runfile
 from swarmevo.comms.account import Account
 from swarmevo.comms.broker import Broker
 from swarmevo.comms.config import CommsConfig
@@ -42,7 +42,7 @@ class BrokerNode:
         self.flags: dict[int, np.ndarray] = {}
         self.next_tick: int | None = None
         self.missing = 0
-        self.account = Account(received=("broadcast", "state"), sent=("inbox",))
+        self.account = Account(received=("broadcast", "state", "bundle"), sent=("inbox",))
         self.sent, self.received = self.account.sent, self.account.received
         self.ended = False
         self.world_gone = False
@@ -53,15 +53,18 @@ class BrokerNode:
         self._fitness = np.zeros(self.n)
         self._genomes = np.zeros((self.n, self.genes))
         self.broadcasts = Inflow(session, keys.broadcast("*"), 64 * self.n + 1024)
+        self.bundles = Inflow(session, keys.bundle("*", topic="broadcast"), 4 * self.n + 64)
         self._sender_by_key = {keys.broadcast(i): i for i in range(self.n)}
         self._robot_keys = [signing(i) for i in range(self.n)] if signing else None
+        self._unbundle = bundle.Unbundler(keys, "broadcast", self.n, self.account,
+                                          self._robot_keys.__getitem__ if signing else None)
         # a recorded run: the pairs lost in each recorded window, for the recorder (P.Lost)
         self.record_every = run.record_every if run.record else 0
         if self.record_every:
             self._lost = np.zeros((self.n, self.n), dtype=bool)
             self.lost_pub = publisher(session, keys.lost)
             self.sent["lost"] = 0
-        self.subs = [self.broadcasts.subscriber,
+        self.subs = [self.broadcasts.subscriber, self.bundles.subscriber,
                      mailbox.subscribe(session, keys.state, "state",
                                        auth.checker(signing.world()) if signing else None),
                      mailbox.subscribe(session, keys.end, "end"),
@@ -72,18 +75,31 @@ class BrokerNode:
         thread) and are taken here, when a tick is about to be routed: one tight loop, since
         ~N of them come every tick. Each is kept raw in its tick's slot until that tick is
         routed, then decoded with the others at once."""
-        sender_of, keys, verify, peek = self._sender_by_key, self._robot_keys, auth.verify, P.peek_tick
-        pending, lockstep, floor = self.pending, self.lockstep, self.next_tick or 0
-        taken = forged = malformed = 0
+        sender_of, keys, verify = self._sender_by_key, self._robot_keys, auth.verify
+        taken = forged = 0
+        checked = []
         for key, payload, tag in self.broadcasts.drain():
             taken += 1
             rid = sender_of.get(key)
             if rid is None:  # a key of no robot of the run
                 forged += 1
-                continue
-            if keys is not None and (tag is None or not verify(keys[rid], payload, tag)):
+            elif keys is not None and (tag is None or not verify(keys[rid], payload, tag)):
                 forged += 1
-                continue
+            else:
+                checked.append((rid, payload))
+        for key, payload, tag in self.bundles.drain():
+            got = self._unbundle(key, payload, tag)
+            taken += len(got)
+            checked += got
+        self.received["broadcast"] += taken
+        self.account.foreign += forged
+        self._hold(checked)
+
+    def _hold(self, broadcasts: list[tuple[int, bytes]]) -> None:
+        """Each (sender, payload) whose key and tag are its sender's, in its tick's slot."""
+        pending, lockstep, floor, peek = self.pending, self.lockstep, self.next_tick or 0, P.peek_tick
+        malformed = 0
+        for rid, payload in broadcasts:
             tick = peek(payload)
             if tick < 0:
                 malformed += 1
@@ -101,8 +117,6 @@ class BrokerNode:
                 slot[rid] = payload
             else:
                 self._settle(slot, rid, old, payload)
-        self.received["broadcast"] += taken
-        self.account.foreign += forged
         self.account.malformed += malformed
 
     def handle(self, tag: str, key: str, payload: bytes, kind: Any) -> None:

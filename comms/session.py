@@ -176,6 +176,23 @@ class Mailbox:
 
         return session.declare_subscriber(key, zenoh.handlers.Callback(on_payload, indirect=False))
 
+    def subscribe_sample(self, session: zenoh.Session, key: str,
+                         fn: Callable[[str, bytes, bytes | None], None]) -> zenoh.Subscriber:
+        """Like subscribe_payload, for a key expression of many keys: fn(key, payload,
+        attachment or None) under the lock."""
+        lock = self._rlock
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if not hasattr(_thread, "kept"):
+                _keep_thread_state()
+            att = sample.attachment
+            got = (str(sample.key_expr), sample.payload.to_bytes(),
+                   None if att is None else att.to_bytes())
+            with lock:
+                fn(*got)
+
+        return session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False))
+
     def subscribe(self, session: zenoh.Session, key: str, tag: str,
                   verify: Callable[[str, bytes, bytes | None], bool] | None = None
                   ) -> zenoh.Subscriber:

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
-from swarmevo.comms import auth, runfile
+from swarmevo.comms import auth, bundle, runfile
 from swarmevo.comms.account import Account
 from swarmevo.comms.session import Mailbox, is_put, publisher, router_lost
 from swarmevo.robot.config import SMALL_PROCESS, RobotConfig
@@ -100,15 +100,25 @@ class RobotNode:
         self.local = {r: i for i, r in enumerate(ids)}
         self.senses: dict[int, list[P.Sense | None]] = {}
         self.inboxes: dict[int, dict[int, P.Inbox]] = {}
-        self.account = Account(received=("sense", "inbox"), sent=("act", "broadcast", "telemetry"))
+        self.account = Account(received=("sense", "inbox", "bundle"),
+                               sent=("act", "broadcast", "telemetry", "bundle"))
         self.sent, self.received = self.account.sent, self.account.received
         self.steps = run.steps
         self._listened_last: list[int] = []  # the robots listening at tick steps - 1
         self.ended = self.world_gone = False
         self.last_tick = -1
         self.dropped_ticks = 0
-        self.act_pubs = [publisher(session, keys.act(r)) for r in ids]
-        self.broadcast_pubs = [publisher(session, keys.broadcast(r)) for r in ids]
+        first, last = ids[0], ids[-1]
+        self.bundled = len(ids) > 1 and ids == list(range(first, last + 1))
+        """A process of contiguous robots a..b (more than one) speaks in bundles (comms/bundle.py):
+        its ACTs and BROADCASTs of a tick go as one message each, and it hears its SENSEs on
+        robots/<a>-<b>/sense too."""
+        if self.bundled:
+            self.act_pubs = [publisher(session, keys.bundle(first, last, "act"))]
+            self.broadcast_pubs = [publisher(session, keys.bundle(first, last, "broadcast"))]
+        else:
+            self.act_pubs = [publisher(session, keys.act(r)) for r in ids]
+            self.broadcast_pubs = [publisher(session, keys.broadcast(r)) for r in ids]
         self.telemetry_pubs = [publisher(session, keys.telemetry(r)) for r in ids]
         self.stats_pub = publisher(session, keys.stats("robots", f"{ids[0]}-{ids[-1]}"))
         self._decode_sense = P.Sense.decoder(self.batch.n_sensors)
@@ -118,12 +128,23 @@ class RobotNode:
         self.subs = [s for i, r in enumerate(ids) for s in (
             mailbox.subscribe_payload(session, keys.sense(r), partial(self._on_sense, i)),
             mailbox.subscribe_payload(session, keys.inbox(r), partial(self._on_inbox, i)))]
+        if self.bundled:
+            unbundle = bundle.Unbundler(keys, "sense", n, self.account)
+            sense_key = keys.bundle(first, last, "sense")
+
+            def on_senses(payload: bytes) -> None:
+                for rid, entry in unbundle(sense_key, payload):
+                    self._on_sense(self.local[rid], entry)
+
+            self.subs.append(mailbox.subscribe_payload(session, sense_key, on_senses))
         self.subs += [mailbox.subscribe(session, keys.end, "end"),
                       mailbox.watch(session, keys.alive("world"), "alive-world")]
         if self.batch.compiled:
             warm(run, robot, world, ids[0])
         # Declared after the subscribers, so whoever sees a token can already reach the robot.
-        self.tokens = [session.liveliness().declare_token(keys.alive("robot", r)) for r in ids]
+        self.tokens = [session.liveliness().declare_token(keys.alive("bundle", f"{first}-{last}"))
+                       ] if self.bundled else []
+        self.tokens += [session.liveliness().declare_token(keys.alive("robot", r)) for r in ids]
         self.tokens.append(session.liveliness().declare_token(
             keys.alive("robots", f"{ids[0]}-{ids[-1]}")))
 
@@ -234,22 +255,36 @@ class RobotNode:
             done.add(i)
         self.sent["telemetry"] += len(finished)
         actions, generation, fitness, broadcasting, receiving = b.outputs()
+        acts, broadcasts = [], []
         for i, r in enumerate(self.ids):
-            key = None if keys is None else keys[i]
             if broadcasting[i]:
-                auth.put(self.broadcast_pubs[i], P.encode_broadcast_raw(
-                    t, r, generation[i], fitness[i], self._genome_bytes(i, generation[i])), key)
-                self.sent["broadcast"] += 1
+                broadcasts.append(P.encode_broadcast_raw(
+                    t, r, generation[i], fitness[i], self._genome_bytes(i, generation[i])))
                 flags = P.BROADCAST_SENT
             else:
                 flags = P.LISTENING if receiving[i] else 0
             if i in done:
                 flags |= P.GENERATION_DONE
             action = actions[i]
-            auth.put(self.act_pubs[i], P.encode_act(t, r, flags, action[0], action[1]), key)
-        self.sent["act"] += len(self.ids)
+            acts.append(P.encode_act(t, r, flags, action[0], action[1]))
+        self._publish(t, broadcasts, broadcasting, self.broadcast_pubs)
+        self._publish(t, acts, None, self.act_pubs)
+        self.sent["broadcast"] += len(broadcasts)
+        self.sent["act"] += len(acts)
         if t == self.steps - 1:
             self._listened_last = [r for i, r in enumerate(self.ids) if receiving[i]]
+
+    def _publish(self, t: int, payloads: list[bytes], among: Any, pubs: list) -> None:
+        """Robot payloads of tick t, in id order: as one BUNDLE, or each on its robot's key
+        (`among`: which robots they are of, a mask over the hosted robots; None: all)."""
+        keys = self._keys
+        index = range(len(self.ids)) if among is None else [i for i, m in enumerate(among) if m]
+        if not self.bundled:
+            for i, payload in zip(index, payloads, strict=True):
+                auth.put(pubs[i], payload, None if keys is None else keys[i])
+        elif payloads:
+            bundle.put(pubs[0], t, payloads, None if keys is None else [keys[i] for i in index])
+            self.sent["bundle"] += 1
 
     def _genome_bytes(self, i: int, generation: int) -> bytes:
         """Robot i's genome as BROADCAST carries it, encoded once per generation."""

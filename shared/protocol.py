@@ -46,6 +46,7 @@ class Kind(IntEnum):
     STATS = 8
     PROGRESS = 9
     LOST = 10
+    BUNDLE = 11
 
 
 class MalformedMessage(ValueError):
@@ -118,6 +119,24 @@ class KeyExprs:
 
     def alive(self, role: str, name: str | int = "") -> str:
         return f"{self.root}/alive/{role}" + (f"/{name}" if name != "" else "")
+
+    def bundle(self, first: int | str, last: int | str = "", topic: str = "") -> str:
+        """robots/<first>-<last>/<topic>: the bundles of a process hosting robots first..last
+        (`bundle("*", topic=...)`: every process's)."""
+        chunk = first if last == "" else f"{first}-{last}"
+        return f"{self.root}/robots/{chunk}" + (f"/{topic}" if topic else "")
+
+    def bundle_robots(self, key: str) -> range:
+        """The robots a robots/<a>-<b>/... key (or an alive/bundle/<a>-<b> token) names
+        (MalformedMessage if it is not such a key of this run, or if a > b)."""
+        for prefix in (self.root + "/robots/", self.root + "/alive/bundle/"):
+            if key.startswith(prefix):
+                first, sep, last = key[len(prefix):].split("/", 1)[0].partition("-")
+                if sep and first.isascii() and first.isdigit() and last.isascii() \
+                        and last.isdigit() and int(first) <= int(last):
+                    return range(int(first), int(last) + 1)
+                break
+        raise MalformedMessage(f"key {key} names no robots a-b of this run")
 
     def robot_id(self, key: str) -> int:
         """The robot id in a robot/<id>/... key (MalformedMessage if not one of ours)."""
@@ -638,6 +657,50 @@ def encode_lost(tick: int, senders: np.ndarray, receivers: np.ndarray) -> list[b
     """The LOST payloads of one window: as many as it takes to hold every pair."""
     return [Lost(tick, senders[a:a + MAX_LOST], receivers[a:a + MAX_LOST]).encode()
             for a in range(0, senders.size, MAX_LOST)]
+
+
+# -- BUNDLE ----------------------------------------------------------------------------------
+
+
+BUNDLE_ENTRY = Layout(("size", "u4"), ("pad", "u4"))
+"""What precedes each entry of a BUNDLE: the entry's size in bytes, then a zero pad."""
+ENTRY_ROBOT = struct.Struct("<I")
+"""The robot an entry is of: the u32 at byte 8 of SENSE, ACT and BROADCAST alike (robot,
+robot, sender)."""
+
+
+def encode_bundle(tick: int, entries: list[bytes]) -> bytes:
+    """One message holding the per-robot payloads `entries` of one process and one tick, in
+    order, each unchanged (docs/protocol.md §5, BUNDLE)."""
+    pack = BUNDLE_ENTRY.struct.pack
+    return HEADER.pack(VERSION, Kind.BUNDLE, len(entries), tick) + b"".join(
+        pack(len(e), 0) + e for e in entries)
+
+
+def split_bundle(payload: bytes) -> list[bytes]:
+    """The entries of a BUNDLE, each a per-robot payload to be checked as if it had come alone:
+    MalformedMessage if the header is wrong or the entries' sizes do not add up to exactly the
+    payload's length."""
+    count, _ = _header(payload, Kind.BUNDLE)
+    unpack, head = BUNDLE_ENTRY.struct.unpack_from, BUNDLE_ENTRY.size
+    entries, at, end = [], HEADER.size, len(payload)
+    for _ in range(count):
+        if at + head > end:
+            raise MalformedMessage(f"BUNDLE: entry {len(entries)} of {count} is cut off")
+        size, _pad = unpack(payload, at)
+        at += head
+        if at + size > end:
+            raise MalformedMessage(f"BUNDLE: entry {len(entries)} of {count} is cut off")
+        entries.append(payload[at:at + size])
+        at += size
+    if at != end:
+        raise MalformedMessage(f"BUNDLE: {end - at} bytes after its {count} entries")
+    return entries
+
+
+def entry_robot(entry: bytes) -> int:
+    """The robot an entry names (-1 if it is too short to name one)."""
+    return ENTRY_ROBOT.unpack_from(entry, HEADER.size)[0] if len(entry) >= 12 else -1
 
 
 # -- END, STATS, PROGRESS --------------------------------------------------------------------

@@ -51,6 +51,16 @@ def test_lockstep_reproduces_inline_byte_for_byte(tmp_path, robots, per_process,
     assert dist["processes"] == {"recorder": 1, "robot": robots // per_process, "world": 1}
     assert dist["messages"]["act"]["received"] == robots * 1500
     assert dist["messages"]["sense"]["sent"] == dist["messages"]["sense"]["received"]
+    # a process of several robots speaks in bundles (docs/protocol.md §5, BUNDLE): each tick one
+    # of its robots' SENSEs, one of their ACTs, and one of their BROADCASTs (most ticks)
+    bundles = dist["messages"]["bundle"]
+    processes = robots // per_process
+    assert bundles["sent"] == bundles["received"]
+    if per_process == 1:
+        assert bundles["sent"] == 0
+    else:
+        assert 2 * 1500 * processes < bundles["sent"] <= 3 * 1500 * processes
+        assert "bundle" in dist["balance_checked"] and dist["unbalanced"] == {}
     assert not (tmp_path / "dist" / "failure.json").exists()
 
 

@@ -130,12 +130,27 @@ class Garbage:
             return payload[:2] + struct.pack("<H", int(r.integers(0, 65536))) + payload[4:]
         return with_floats(payload, offset, count, r) if count else payload
 
+    def bundle(self, topic: str, robots: range, tick: int) -> bytes:
+        """A BUNDLE that does not split, or one whose entries are each garbage of `binary`."""
+        r = self.rng
+        whole = P.encode_bundle(tick, [self.binary(topic, i, tick) for i in robots])
+        choice = int(r.integers(4))
+        if choice == 0:
+            return P.HEADER.pack(P.VERSION, P.Kind.BUNDLE, int(r.integers(0, 65536)), tick) + \
+                bytes(r.integers(0, 256, int(r.integers(0, 300)), dtype=np.uint8))
+        if choice == 1:
+            return whole[:int(r.integers(0, len(whole)))]
+        return whole
+
     def messages(self, keys: P.KeyExprs, tick: int) -> Iterator[tuple[str, bytes]]:
         """One round over every key of the run (ticks around the current one)."""
         t = max(0, tick + int(self.rng.integers(-2, 4)))
         for i in range(self.n):
             for topic in ("sense", "act", "broadcast", "inbox", "telemetry"):
                 yield keys.robot(i, topic), self.binary(topic, i, t)
+        for robots in (range(0, 3), range(3, 6)):
+            for topic in ("sense", "act", "broadcast"):
+                yield keys.bundle(robots[0], robots[-1], topic), self.bundle(topic, robots, t)
         yield keys.robot("x7", "telemetry"), self.binary("telemetry", 1, t)
         yield keys.robot(self.n + 5, "telemetry"), self.binary("telemetry", self.n + 5, t)
         yield keys.state, self.binary("state", 0, t)
@@ -159,11 +174,15 @@ def flood(session: zenoh.Session, run_id: str, genes: int, n_sensors: int,
           own: dict[str, int] | None = None) -> int:
     """Publish garbage from the run's first tick (every node is up then) until `done()` and at
     least `min_messages` are out; paced by the run's own progress (a round per report seen:
-    world/progress, or as_robot, the session of robots 0-2, every 25th SENSE of robot 0).
+    world/progress, or as_robot, the session of robots 0-2, every 25th SENSE bundle of robots 0-2).
     Returns the number published; `own` counts those put on robots 0-2's SENSE and INBOX keys by
     topic (as_robot: they reach robots 0-2's own subscribers in this session, not the router)."""
     keys = P.KeyExprs(run_id)
     mine = {k for i in range(3) for k in (keys.sense(i), keys.inbox(i))}
+    # As robots 0-2's process, garbage on its own SENSE bundle key would reach only its own
+    # subscriber (the router drops it: only the world puts there); left out, so `own` stays exact.
+    skip = {keys.bundle(0, 2, "sense")} if as_robot else set()
+    bundled = {keys.bundle(0, 2, topic) for topic in ("act", "broadcast")}
     credential = as_robot
     tick = [0]
     advanced = threading.Event()
@@ -180,18 +199,23 @@ def flood(session: zenoh.Session, run_id: str, genes: int, n_sensors: int,
     garbage = Garbage(ROBOTS, genes, n_sensors, np.random.default_rng(1234))
     sent = 0
     try:
-        subscriber = session.declare_subscriber(keys.sense(0) if credential else keys.progress,
-                                                on_progress)
+        subscriber = session.declare_subscriber(
+            keys.bundle(0, 2, "sense") if credential else keys.progress, on_progress)
         while not (advanced.wait(0.1) or done()):
             pass
         while not done():
             for _ in range(4):
                 for key, payload in garbage.messages(keys, tick[0]):
+                    if key in skip:
+                        continue
                     session.put(key, payload, congestion_control=BLOCK)
                     sent += 1
                     if own is not None and key in mine:
                         topic = key.rsplit("/", 1)[1]
                         own[topic] = own.get(topic, 0) + 1
+                    if own is not None and key in bundled:  # its entries, any robot they name
+                        own["bundle entries"] = own.get("bundle entries", 0) + \
+                            max(1, payload[2] | payload[3] << 8 if len(payload) >= 4 else 1)
             session.delete(keys.broadcast(int(garbage.rng.integers(ROBOTS))))
             if sent >= min_messages:
                 advanced.clear()
@@ -259,8 +283,10 @@ def test_garbage_on_every_key_is_counted_and_survived(tmp_path: Path, security: 
         assert summary["malformed"] > 1000
         for k in ("sense", "act", "broadcast", "inbox"):
             assert m[k]["received"] > m[k]["sent"] + 100, k
-    else:  # only robots 0-2's ACT, BROADCAST, TELEMETRY and STATS got through the router
-        assert summary["malformed"] > 300 and summary["foreign"] == 0
+    else:  # only robots 0-2's ACT, BROADCAST, TELEMETRY and STATS got through the router;
+        # what is foreign can only be the entries of its own bundles naming other robots
+        assert summary["malformed"] > 300
+        assert summary["foreign"] <= own["bundle entries"]
         assert m["sense"]["received"] == m["sense"]["sent"] + own["sense"]
         # the robots' and the recorder's (a recorded run), and what this session put on its own
         assert m["inbox"]["received"] == 2 * m["inbox"]["sent"] + own["inbox"]

@@ -91,6 +91,9 @@ def binary_payloads(rng: np.random.Generator) -> list[tuple[str, bytes, object]]
         ("state-no-food", sample_state(rng, 8, 0).encode(), P.State.decode),
         ("lost", sample_lost().encode(), P.Lost.decode),
         ("lost-empty", sample_lost(0).encode(), P.Lost.decode),
+        ("bundle", P.encode_bundle(9, [sample_sense(rng).encode(), sample_act().encode(),
+                                       sample_broadcast(rng).encode()]), P.split_bundle),
+        ("bundle-empty", P.encode_bundle(9, []), P.split_bundle),
     ]
 
 
@@ -468,6 +471,7 @@ DECODERS = {
     "stats": (P.Kind.STATS, lambda p: P.decode_json(p, P.Kind.STATS)),
     "progress": (P.Kind.PROGRESS, lambda p: P.decode_json(p, P.Kind.PROGRESS)),
     "lost": (P.Kind.LOST, P.Lost.decode),
+    "bundle": (P.Kind.BUNDLE, P.split_bundle),
 }
 
 
@@ -562,7 +566,7 @@ def test_flag_values_and_kinds_as_documented():
         (1, 2, 4, 8, 16)
     assert {k.name: int(k) for k in P.Kind} == {
         "SENSE": 1, "ACT": 2, "BROADCAST": 3, "INBOX": 4, "TELEMETRY": 5, "STATE": 6,
-        "END": 7, "STATS": 8, "PROGRESS": 9, "LOST": 10}
+        "END": 7, "STATS": 8, "PROGRESS": 9, "LOST": 10, "BUNDLE": 11}
     assert P.VERSION == 2
     assert P.n_sensors("foraging") == S_FORAGING and P.n_sensors("navigation") == S_NAVIGATION
 
@@ -712,6 +716,21 @@ def test_keys_layout():
     assert k.alive("robot", 7) == "swarmevo/r1/alive/robot/7"
     assert k.alive("robot", 0) == "swarmevo/r1/alive/robot/0"
     assert k.alive("robots", "0-9") == "swarmevo/r1/alive/robots/0-9"
+    assert k.alive("bundle", "0-9") == "swarmevo/r1/alive/bundle/0-9"
+    assert k.bundle(0, 24, "sense") == "swarmevo/r1/robots/0-24/sense"
+    assert k.bundle("*", topic="act") == "swarmevo/r1/robots/*/act"
+
+
+def test_bundle_robots_parses_bundle_keys_and_tokens():
+    k = P.KeyExprs("r1")
+    assert k.bundle_robots(k.bundle(3, 7, "act")) == range(3, 8)
+    assert k.bundle_robots(k.alive("bundle", "25-49")) == range(25, 50)
+    for bad in ("swarmevo/r1/robots/7-3/act", "swarmevo/r1/robots/3/act",
+                "swarmevo/r1/robots/*/act", "swarmevo/r1/robots/3-x/act",
+                "swarmevo/r2/robots/0-3/act", "swarmevo/r1/robot/3/act",
+                "swarmevo/r1/robots/\u00b2-3/act", "swarmevo/r1/alive/robots/0-3", ""):
+        with pytest.raises(P.MalformedMessage):
+            k.bundle_robots(bad)
 
 
 def test_robot_id_parses_robot_keys():

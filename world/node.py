@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import zenoh
-from swarmevo.comms import access, auth, runfile
+from swarmevo.comms import access, auth, bundle, runfile
 from swarmevo.comms.account import Account
 from swarmevo.comms.session import Mailbox, is_put, publisher
 from swarmevo.shared import faults, random_streams, tasks
@@ -67,7 +67,7 @@ class WorldNode:
         self.tick = 0
         self.late = self.stale = 0
         self.intruders = 0  # sessions with a run credential under another id (access.SessionWatch)
-        self.account = Account(received=("act",), sent=("sense", "state"))
+        self.account = Account(received=("act", "bundle"), sent=("sense", "state", "bundle"))
         self.sent, self.received = self.account.sent, self.account.received
         self.lock = mailbox.lock
         self._pending = 0
@@ -91,7 +91,15 @@ class WorldNode:
                                                partial(self._on_act, i),
                                                signing(i) if signing else None, self._on_forged)
                      for i in range(self.n)]
+        self._unbundle_acts = bundle.Unbundler(keys, "act", self.n, self.account, signing)
+        self.subs.append(mailbox.subscribe_sample(session, keys.bundle("*", topic="act"),
+                                                  self._on_act_bundle))
+        self.bundles: dict[str, range] = {}
+        """The processes whose bundle token is up (their SENSEs go in one BUNDLE a tick)."""
+        self._bundle_pubs: dict[str, zenoh.Publisher] = {}
+        self._bundle_of: dict[int, str] = {}
         self.subs += [mailbox.watch(session, keys.alive("robot", "*"), "alive-robot"),
+                     mailbox.watch(session, keys.alive("bundle", "*"), "alive-bundle"),
                      mailbox.watch(session, keys.alive("recorder"), "alive-other"),
                      mailbox.watch(session, keys.alive("broker"), "alive-other")]
         self.token = session.liveliness().declare_token(keys.alive("world"))
@@ -101,6 +109,8 @@ class WorldNode:
         tag, key, payload, kind = item
         if tag == "alive-robot":
             self._on_robot_alive(key, is_put(kind))
+        elif tag == "alive-bundle":
+            self._on_bundle_alive(key, is_put(kind))
         elif tag == "alive-other":
             name = key.rsplit("/", 1)[-1]
             (self.others.add if is_put(kind) else self.others.discard)(name)
@@ -133,6 +143,30 @@ class WorldNode:
         self._act_tick[rid] = tick
         self._act_v[rid] = (act.v_t, act.v_r)
         self._act_flags[rid] = act.flags & _ACT_FLAGS
+
+    def _on_act_bundle(self, key: str, payload: bytes, tag: bytes | None) -> None:
+        on_act = self._on_act
+        for rid, entry in self._unbundle_acts(key, payload, tag):
+            on_act(rid, entry)
+
+    def _on_bundle_alive(self, key: str, alive: bool) -> None:
+        """A process's bundle token: while it is up, that process's SENSEs go as one BUNDLE."""
+        try:
+            span = self.keys.bundle_robots(key)
+        except P.MalformedMessage:
+            span = range(0)
+        if not span or span.stop > self.n:
+            self.account.foreign += 1
+            return
+        name = f"{span.start}-{span.stop - 1}"
+        if alive:
+            self.bundles[name] = span
+            if name not in self._bundle_pubs:
+                self._bundle_pubs[name] = publisher(self.session,
+                                                    self.keys.bundle(name, topic="sense"))
+        else:
+            self.bundles.pop(name, None)
+        self._bundle_of = {r: n for n, span in self.bundles.items() for r in span}
 
     def _on_forged(self) -> None:
         self.received["act"] += 1
@@ -228,11 +262,36 @@ class WorldNode:
             payloads = P.encode_senses(self.tick, live, flags[live], w.collected[live],
                                        w.sensors[live], w.odometry[live])
             self._recount()
-        for i, payload in zip(live, payloads, strict=True):
-            self.sense_pubs[i].put(payload)
+            groups = self._sense_groups(live.tolist(), payloads)
+        for pub, entries in groups:
+            if isinstance(entries, bytes):
+                pub.put(entries)
+            else:
+                pub.put(P.encode_bundle(self.tick, entries))
+                self.sent["bundle"] += 1
         auth.put(self.state_pub, state, self._world_key)
         self.sent["state"] += 1
         self.sent["sense"] += len(live)
+
+    def _sense_groups(self, live: list[int], payloads: list[bytes]) -> list[tuple]:
+        """(publisher, payload) for each robot outside a bundle, (publisher, [payloads]) for
+        each bundle, in the order of each group's first robot."""
+        pubs = self.sense_pubs
+        if not self.bundles:
+            return list(zip([pubs[i] for i in live], payloads, strict=True))
+        groups: list[tuple] = []
+        bundled: dict[str, list[bytes]] = {}
+        bundle_of = self._bundle_of
+        for i, payload in zip(live, payloads, strict=True):
+            name = bundle_of.get(i)
+            if name is None:
+                groups.append((pubs[i], payload))
+            elif name in bundled:
+                bundled[name].append(payload)
+            else:
+                bundled[name] = [payload]
+                groups.append((self._bundle_pubs[name], bundled[name]))
+        return groups
 
     def run(self) -> dict:
         self.wait_for_start()

@@ -36,7 +36,7 @@ from swarmevo.shared.runconfig import RunConfig
 STATS_WAIT_S = P.STATS_WAIT_S
 """How long after END the recorder waits for the STATS of every node alive at END (§8 step 9)."""
 BOTH_CLOCKS = ("sense", "telemetry", "state")
-LOCKSTEP_ONLY = ("act", "broadcast", "inbox")
+LOCKSTEP_ONLY = ("act", "broadcast", "inbox", "bundle")
 """The message kinds whose counts must balance (docs/protocol.md §8.2); state, broadcast and
 inbox only with the broker in the world, act, broadcast and inbox only in lockstep."""
 _NONE = np.zeros(0, dtype=np.int64)
@@ -235,7 +235,7 @@ class RecorderNode:
         Checked only when every robot id is in a STATS or an awaited process's name, no robot was
         lost or refused and no node counted anything malformed or foreign (otherwise counts
         legitimately differ): received == sent times `receivers(kind)`, for sense, telemetry,
-        state (hosted broker) and, lockstep with no late robot, act, broadcast and inbox
+        state (hosted broker) and, lockstep with no late robot, act, broadcast, inbox and bundle
         (hosted broker)."""
         end = self.end or {}
         ids: set[int] = set()
@@ -251,7 +251,7 @@ class RecorderNode:
             return [], {}
         kinds = ["sense", "telemetry"] + (["state"] if self.broker_hosted else [])
         if self.lockstep and not end.get("late"):
-            kinds += ["act"] + (["broadcast", "inbox"] if self.broker_hosted else [])
+            kinds += ["act"] + (["broadcast", "inbox", "bundle"] if self.broker_hosted else [])
         bad = {}
         for kind in kinds:
             c = messages.get(kind, {"sent": 0, "received": 0})
