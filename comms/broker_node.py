@@ -1,5 +1,5 @@
-"""The broker node (`python -m swarmevo.comms.broker_node`): robot/*/broadcast + world/state in,
-robot/<id>/inbox out.
+"""The broker node (`python -m swarmevo.comms.broker_node`): robot/*/broadcast (and bundles of them,
+robots/*/broadcast) + world/state in, robot/<id>/inbox out.
 
 Lockstep: tick t is routed once STATE(t) (poses at t) and STATE(t + 1) (flags of t: who
 broadcast, who listened) are in, together with every broadcast those flags announce; then every

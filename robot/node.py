@@ -1,4 +1,6 @@
-"""The robot node: hosts robots --ids (default one) on their own keys.
+"""The robot node: hosts robots --ids (default one) on their own keys; a process of several
+contiguous robots a..b exchanges their messages of a tick as bundles on robots/<a>-<b>/... instead
+(comms/bundle.py).
 
 Per tick t, once SENSE(t) has arrived for every hosted robot, and (lockstep) the INBOX for t - 1
 of every robot whose SENSE says it was listening then and its command was counted: take the

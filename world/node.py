@@ -1,9 +1,10 @@
 """The world node: steps the physics and talks to robots over zenoh.
 
 Lockstep: publish world/state (poses at t, flags of t - 1) and robot/<id>/sense for every live
-robot, wait for each live robot's robot/<id>/act for t (until the deadline; a robot that misses
-it commands zero and is counted late; a robot whose liveliness token goes away is skipped at
-once), then step. Realtime: tick at tick_hz with the latest command held from each robot.
+robot (one BUNDLE on robots/<a>-<b>/sense for a process whose bundle token is up), wait for each
+live robot's ACT for t (until the deadline; a robot that misses it commands zero and is counted
+late; a robot whose liveliness token goes away is skipped at once), then step. Realtime: tick at
+tick_hz with the latest command held from each robot.
 Guests (the broker, when hosted here) get every message that is not the world's.
 """
 
