@@ -15,6 +15,9 @@ from swarmevo.comms import auth
 from swarmevo.comms.account import Account
 from swarmevo.shared import protocol as P
 
+MAX_KEYS = 4096
+"""Bundle keys whose robots an Unbundler remembers (a run has one per robot process)."""
+
 
 def put(publisher: object, tick: int, entries: list[bytes],
         signing: list[bytes] | None) -> None:
@@ -49,7 +52,9 @@ class Unbundler:
         try:
             span = self._spans.get(key)
             if span is None:
-                span = self._spans[key] = self.keys.bundle_robots(key)
+                span = self.keys.bundle_robots(key)
+                if len(self._spans) < MAX_KEYS:  # a flood of made-up keys cannot grow it
+                    self._spans[key] = span
             entries = P.split_bundle(payload)
         except P.MalformedMessage:
             account.received[self.topic] += 1
