@@ -183,15 +183,13 @@ class Mailbox:
         lock = self._rlock
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if not hasattr(_thread, "kept"):
-                _keep_thread_state()
             att = sample.attachment
             got = (str(sample.key_expr), sample.payload.to_bytes(),
                    None if att is None else att.to_bytes())
             with lock:
                 fn(*got)
 
-        return session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False))
+        return session.declare_subscriber(key, direct_callback(on_sample))
 
     def subscribe(self, session: zenoh.Session, key: str, tag: str,
                   verify: Callable[[str, bytes, bytes | None], bool] | None = None

@@ -213,9 +213,9 @@ def flood(session: zenoh.Session, run_id: str, genes: int, n_sensors: int,
                     if own is not None and key in mine:
                         topic = key.rsplit("/", 1)[1]
                         own[topic] = own.get(topic, 0) + 1
-                    if own is not None and key in bundled:  # its entries, any robot they name
-                        own["bundle entries"] = own.get("bundle entries", 0) + \
-                            max(1, payload[2] | payload[3] << 8 if len(payload) >= 4 else 1)
+                    if own is not None and key in bundled:  # at most its header's count of
+                        entries = int.from_bytes(payload[2:4], "little")  # entries, any robot
+                        own["bundle entries"] = own.get("bundle entries", 0) + max(1, entries)
             session.delete(keys.broadcast(int(garbage.rng.integers(ROBOTS))))
             if sent >= min_messages:
                 advanced.clear()

@@ -155,8 +155,8 @@ class WorldNode:
         try:
             span = self.keys.bundle_robots(key)
         except P.MalformedMessage:
-            span = range(0)
-        if not span or span.stop > self.n:
+            span = None
+        if span is None or span.stop > self.n:  # no range of robots of the run
             self.account.foreign += 1
             return
         name = f"{span.start}-{span.stop - 1}"
@@ -167,7 +167,7 @@ class WorldNode:
                                                     self.keys.bundle(name, topic="sense"))
         else:
             self.bundles.pop(name, None)
-        self._bundle_of = {r: n for n, span in self.bundles.items() for r in span}
+        self._bundle_of = {r: n for n, robots in self.bundles.items() for r in robots}
 
     def _on_forged(self) -> None:
         self.received["act"] += 1
